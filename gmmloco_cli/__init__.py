@@ -1,0 +1,1 @@
+"""The ``gmmloco`` command line: wiring only (parse options, build configs, call stages, save)."""

@@ -1,0 +1,126 @@
+"""The Typer app ``gmmloco`` and its entry point.
+
+Exit codes: 0 ok, 1 runtime failure, 2 usage error, 3 missing/corrupt/incompatible input artifact,
+130 interrupted. Errors print as one line on stderr; ``-v`` adds the traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import traceback
+
+import typer
+
+from gmmloco_cli.common import STATE, err_console
+from stages import __version__
+from stages.errors import GmmlocoError
+
+app = typer.Typer(
+    name="gmmloco",
+    help=(
+        "GMM-based locomotion planning for the Unitree Go2 in learnt VAE latent spaces.\n\n"
+        "Pipeline: gen-dataset -> train-vae / train-policy -> plan -> execute. Every stage reads and "
+        "writes versioned HDF5 artifacts; `gmmloco info PATH` shows any artifact's manifest.\n\n"
+        "Exit codes: 0 ok, 1 runtime failure, 2 usage error, 3 missing, corrupt or incompatible input artifact."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"gmmloco {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version_callback, is_eager=True, help="Print the version and exit."
+    ),
+    verbose: int = typer.Option(0, "--verbose", "-v", count=True, help="More output; tracebacks on errors."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Only results and errors."),
+) -> None:
+    STATE.verbose = verbose
+    STATE.quiet = quiet
+
+
+#: Command modules, in --help order. Each has ``register(app)``; a module not yet in the tree is skipped.
+COMMAND_MODULES = (
+    "gen_dataset",
+    "train_vae",
+    "train_policy",
+    "eval_policy",
+    "plan",
+    "execute",
+    "info",
+    "bench",
+)
+
+for _name in COMMAND_MODULES:
+    _mod_name = f"gmmloco_cli.{_name}"
+    if importlib.util.find_spec(_mod_name) is not None:
+        importlib.import_module(_mod_name).register(app)
+
+
+def _error(message: str) -> None:
+    err_console.print(f"[bold red]error:[/bold red] {message}", markup=True, highlight=False)
+
+
+def _click_exception_types() -> tuple[tuple[type, ...], tuple[type, ...], tuple[type, ...]]:
+    """(Exit, Abort, ClickException) classes of click and of the Click that Typer >= 0.26 vendors."""
+    exits: list[type] = [typer.Exit]
+    aborts: list[type] = [typer.Abort]
+    errors: list[type] = []
+    for mod_name in ("click.exceptions", "typer._click.exceptions"):
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError:
+            continue
+        for attr, bucket in (("Exit", exits), ("Abort", aborts), ("ClickException", errors)):
+            if hasattr(mod, attr):
+                bucket.append(getattr(mod, attr))
+    return tuple(exits), tuple(aborts), tuple(errors)
+
+
+_EXIT, _ABORT, _CLICK_ERROR = _click_exception_types()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console-script entry point; returns the exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
+    try:
+        result = app(args=args, prog_name="gmmloco", standalone_mode=False)
+        return result if isinstance(result, int) else 0
+    except _EXIT as exc:
+        return int(getattr(exc, "exit_code", 0) or 0)
+    except _ABORT:
+        _error("aborted")
+        return 1
+    except _CLICK_ERROR as exc:  # bad options: exit 2 with click's usage hint
+        exc.show(file=sys.stderr)
+        return int(exc.exit_code)
+    except GmmlocoError as exc:
+        if verbose or STATE.verbose:
+            traceback.print_exc()
+        _error(str(exc))
+        return exc.exit_code
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one readable line
+        if verbose or STATE.verbose:
+            traceback.print_exc()
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        _error(f"unexpected {type(exc).__name__}: {first} (rerun with -v for the traceback)")
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Shared CLI plumbing: global state (-v/-q), consoles, result printing (table or --json), progress.
+
+Results go to stdout (a Rich table, or one JSON object with ``--json``); logs, progress and errors go
+to stderr, so ``gmmloco ... --json | jq`` works in pipelines. Nothing here ever prompts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+
+@dataclass
+class State:
+    verbose: int = 0
+    quiet: bool = False
+
+
+STATE = State()
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+out_console = Console(highlight=False, soft_wrap=True)
+
+
+def log(message: str) -> None:
+    """An informational line on stderr (suppressed by -q)."""
+    if not STATE.quiet:
+        err_console.print(message)
+
+
+def debug(message: str) -> None:
+    if STATE.verbose and not STATE.quiet:
+        err_console.print(f"[dim]{message}[/dim]")
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "__fspath__"):
+        return str(value)
+    return value
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list | tuple) and len(value) > 8:
+        return json.dumps(_jsonable(list(value[:8])))[:-1] + f", ... ({len(value)} items)]"
+    if isinstance(value, list | tuple | Mapping):
+        return json.dumps(_jsonable(value))
+    return str(value)
+
+
+def flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping) and v:
+            out.update(flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def emit(result: Mapping[str, Any], *, as_json: bool, title: str | None = None) -> None:
+    """Print a command's result: one JSON object on stdout with --json, else a two-column table."""
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
+        sys.stdout.flush()
+        return
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column("key", style="bold")
+    table.add_column("value")
+    for k, v in flatten(result).items():
+        table.add_row(k, _fmt(v))
+    out_console.print(table)
+
+
+class ProgressTask:
+    """One progress bar: a Rich bar on a terminal, a plain line every ~10 % (or 30 s) otherwise."""
+
+    def __init__(self, description: str, total: float | None, rich_progress: Any | None):
+        self.description = description
+        self.total = total
+        self.done = 0.0
+        self._rich = rich_progress
+        self._task = rich_progress.add_task(description, total=total, info="") if rich_progress else None
+        self._last_print = time.monotonic()
+        self._last_frac = 0.0
+        self._start = time.monotonic()
+
+    def advance(self, n: float = 1.0, info: str | None = None) -> None:
+        self.update(self.done + n, info)
+
+    def update(self, completed: float, info: str | None = None) -> None:
+        self.done = completed
+        if self._rich is not None:
+            self._rich.update(self._task, completed=completed, info=info or "")
+            return
+        if STATE.quiet:
+            return
+        now = time.monotonic()
+        frac = completed / self.total if self.total else 0.0
+        if frac - self._last_frac >= 0.1 or now - self._last_print >= 30.0 or (self.total and completed >= self.total):
+            self._last_frac, self._last_print = frac, now
+            pct = f"{100 * frac:5.1f}%" if self.total else f"{completed:g}"
+            err_console.print(f"{self.description}: {pct} ({now - self._start:.0f} s){' ' + info if info else ''}")
+
+
+class Progress:
+    def __init__(self, rich_progress: Any | None):
+        self._rich = rich_progress
+
+    def task(self, description: str, total: float | None = None) -> ProgressTask:
+        return ProgressTask(description, total, self._rich)
+
+    def print(self, message: str) -> None:
+        if STATE.quiet:
+            return
+        (self._rich.console if self._rich is not None else err_console).print(message)
+
+
+@contextmanager
+def progress() -> Iterator[Progress]:
+    """Progress bars on stderr; live only on a terminal and without -q."""
+    if STATE.quiet or not err_console.is_terminal:
+        yield Progress(None)
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+    from rich.progress import Progress as RichProgress
+
+    with RichProgress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[info]}"),
+        console=err_console,
+        transient=False,
+    ) as rp:
+        yield Progress(rp)

@@ -1,0 +1,42 @@
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+_shared = ROOT.parent / "shared" / "menagerie"
+if "MENAGERIE_ROOT" not in os.environ and (_shared / "unitree_go2").is_dir():
+    os.environ["MENAGERIE_ROOT"] = str(_shared)
+os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run the gmmloco CLI in-process. Returns (exit_code, stdout, stderr)."""
+    from gmmloco_cli.app import main
+    from gmmloco_cli.common import STATE
+
+    def run(*args: str):
+        STATE.verbose, STATE.quiet = 0, False
+        code = main([str(a) for a in args])
+        captured = capsys.readouterr()
+        return code, captured.out, captured.err
+
+    return run
+
+
+@pytest.fixture
+def run_subprocess():
+    """Run ``python -m gmmloco_cli`` in a subprocess (real exit codes, no shared state)."""
+    import subprocess
+
+    def run(*args: str, cwd=None, timeout=600):
+        proc = subprocess.run(
+            [sys.executable, "-m", "gmmloco_cli", *map(str, args)],
+            capture_output=True, text=True, cwd=cwd, timeout=timeout, env={**os.environ},
+        )
+        return proc.returncode, proc.stdout, proc.stderr
+
+    return run
