@@ -40,3 +40,11 @@ def run_subprocess():
         return proc.returncode, proc.stdout, proc.stderr
 
     return run
+
+
+@pytest.fixture(scope="session")
+def synthetic_dataset(tmp_path_factory):
+    """Path of a small *synthetic* kinematic-trot dataset artifact (see tests/synthetic.py)."""
+    from tests.synthetic import write_synthetic_dataset
+
+    return write_synthetic_dataset(tmp_path_factory.mktemp("data") / "synthetic.h5")
