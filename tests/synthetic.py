@@ -44,12 +44,12 @@ def synthetic_trajectory(seed: int, T: int = 300, dt: float = 1.0 / FPS) -> dict
         for k in range(T):
             if contact[k, f]:
                 if k > 0 and not contact[k - 1, f]:
-                    anchor = nominal_world[k, f] + stance_shift[k, f]
+                    anchor = nominal_world[k, f] + stance_shift[k, 0]
                 feet[k, f, :2] = anchor
                 feet[k, f, 2] = C.FOOT_RADIUS
             else:
                 s_ = (phase[k, f] - duty) / (1 - duty)
-                target = nominal_world[k, f] + stance_shift[k, f]
+                target = nominal_world[k, f] + stance_shift[k, 0]
                 w = 3 * s_**2 - 2 * s_**3
                 feet[k, f, :2] = (1 - w) * anchor + w * target
                 feet[k, f, 2] = C.FOOT_RADIUS + 0.06 * np.sin(np.pi * s_)
