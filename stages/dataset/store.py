@@ -1,0 +1,184 @@
+"""Resumable storage of a gen-dataset run and the final dataset artifact.
+
+While a run is in progress every finished trajectory (kept or filtered) is saved as its own file in a
+*parts folder* next to the output, ``<out>.parts/traj_NNNNN.npz`` (numpy archive, no pickle), written
+atomically (temporary name, fsync, rename), plus ``run.json`` holding the config fingerprint. An
+interrupted run therefore loses at most the trajectories being simulated; ``--resume`` reloads the parts
+(and, if the output already exists with the same config, its trajectories) and simulates only the rest.
+When all trajectories are done the dataset artifact is written atomically (``stages.artifact.create``)
+and the parts folder is removed.
+
+Storage in the artifact (layout in :mod:`stages.dataset.layout`): float fields as float32 with HDF5's
+scale-offset filter keeping ``decimals`` (default 4) decimal digits, i.e. values are quantised to 1e-4
+(0.1 mm, 0.1 mrad, 0.1 mm/s, 1e-4 N m; max error 5e-5), then shuffle + gzip; ``base_quat`` keeps
+6 decimals (so it stays unit to 1e-6); ``time`` float64; ``contact`` bool, gzip.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages import artifact
+from stages.dataset.layout import FIELDS, FPS, traj_name, validate_trajectory
+from stages.dataset.rollout import TrajectoryResult
+from stages.errors import ArtifactError, UsageError
+
+
+QUAT_DECIMALS = 6
+
+
+def parts_dir(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+class PartStore:
+    """The parts folder of one output path."""
+
+    def __init__(self, out: Path):
+        self.out = Path(out)
+        self.dir = parts_dir(self.out)
+
+    def exists(self) -> bool:
+        return self.dir.is_dir()
+
+    def begin(self, fingerprint: str, config: dict[str, Any]) -> None:
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot create {self.dir}: {exc.strerror}; choose a writable --out") from exc
+        self._write_atomic(self.dir / "run.json", json.dumps({"fingerprint": fingerprint, "config": config}).encode())
+
+    def fingerprint(self) -> str | None:
+        p = self.dir / "run.json"
+        if not p.is_file():
+            return None
+        try:
+            return json.loads(p.read_text())["fingerprint"]
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def _write_atomic(self, path: Path, data: bytes) -> None:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    def save(self, r: TrajectoryResult) -> None:
+        meta = {"index": r.index, "seed": r.seed, "fell": r.fell, "reason": r.reason, "sim_time": r.sim_time,
+                "wall_time": r.wall_time, "cpu_time": r.cpu_time, "stats": r.stats}
+        arrays = {f"a_{k}": v for k, v in (r.arrays or {}).items()}
+        fd, tmp = tempfile.mkstemp(prefix=f".{traj_name(r.index)}.tmp-", suffix=".npz", dir=self.dir)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.dir / f"{traj_name(r.index)}.npz")
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    def indices(self) -> list[int]:
+        out = []
+        for p in self.dir.glob("traj_*.npz"):
+            try:
+                out.append(int(p.stem.split("_")[1]))
+            except ValueError:
+                continue
+        return sorted(out)
+
+    def load(self, index: int) -> TrajectoryResult | None:
+        """A saved trajectory, or None if its file is unreadable (it is then simulated again)."""
+        p = self.dir / f"{traj_name(index)}.npz"
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                meta = json.loads(z["meta"].tobytes().decode())
+                arrays = {k[2:]: z[k] for k in z.files if k.startswith("a_")} or None
+        except (OSError, ValueError, KeyError):
+            return None
+        return TrajectoryResult(meta["index"], meta["seed"], meta["fell"], meta["reason"], arrays,
+                                meta["sim_time"], meta["wall_time"], meta["cpu_time"], meta.get("stats", {}))
+
+    def remove(self) -> None:
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def load_existing(out: Path, fingerprint: str) -> dict[int, TrajectoryResult]:
+    """Trajectories of a finished dataset at ``out`` made with the same config (for ``--resume``)."""
+    from stages.dataset.layout import open_dataset
+
+    try:
+        ds = open_dataset(out)
+    except ArtifactError as exc:
+        raise UsageError(f"--resume: {out} exists but cannot be read as a dataset ({exc}); use --force") from exc
+    with ds:
+        fp = ds.manifest.metrics.get("config_fingerprint")
+        if fp != fingerprint:
+            raise UsageError(
+                f"--resume: {out} was made with a different configuration; rerun with its settings or use --force"
+            )
+        done: dict[int, TrajectoryResult] = {}
+        for name in ds.names():
+            a = ds.attrs(name)
+            done[int(a["index"])] = TrajectoryResult(
+                int(a["index"]), int(a["seed"]), False, "", ds.load(name), float(a.get("sim_time", 0.0)),
+                float(a.get("wall_time", 0.0)), float(a.get("cpu_time", 0.0)), {},
+            )
+        for item in ds.manifest.metrics.get("filtered_trajectories", []):
+            done[int(item["index"])] = TrajectoryResult(int(item["index"]), int(item["seed"]), True, item["reason"],
+                                                        None, 0.0, 0.0, 0.0, {})
+    return done
+
+
+def write_dataset(
+    out: Path,
+    manifest: artifact.Manifest,
+    results: list[TrajectoryResult],
+    *,
+    valid_every: int,
+    decimals: int,
+    force: bool,
+) -> None:
+    """Write the kept trajectories of ``results`` (sorted by index) as a dataset artifact, atomically."""
+    kept = sorted((r for r in results if not r.fell), key=lambda r: r.index)
+    names = [traj_name(r.index) for r in kept]
+    valid = [n for n, r in zip(names, kept, strict=True) if valid_every > 0 and r.index % valid_every == valid_every - 1]
+    train = [n for n in names if n not in set(valid)]
+    with artifact.create(out, manifest, force=force) as w:
+        w.h5.attrs["fps"] = FPS
+        data = w.h5.create_group("data")
+        for name, r in zip(names, kept, strict=True):
+            validate_trajectory(r.arrays, name)
+            g = data.create_group(name)
+            for field in FIELDS:
+                a = np.asarray(r.arrays[field])
+                if a.dtype == bool:
+                    g.create_dataset(field, data=a, compression="gzip", shuffle=True, chunks=a.shape)
+                elif field == "time":
+                    g.create_dataset(field, data=a.astype(np.float64), compression="gzip", chunks=a.shape)
+                else:
+                    digits = max(decimals, QUAT_DECIMALS) if field == "base_quat" else decimals
+                    g.create_dataset(field, data=a.astype(np.float32), scaleoffset=digits, shuffle=True,
+                                     compression="gzip", compression_opts=6, chunks=a.shape)
+            g.attrs["seed"] = r.seed
+            g.attrs["fell"] = False
+            g.attrs["index"] = r.index
+            g.attrs["sim_time"] = r.sim_time  # s simulated, warm-up included
+            g.attrs["wall_time"] = r.wall_time  # s of the worker that simulated it
+            g.attrs["cpu_time"] = r.cpu_time  # s of that worker's process CPU time
+        mask = w.h5.create_group("mask")
+        mask.create_dataset("train", data=np.array(train, dtype="S"))
+        mask.create_dataset("valid", data=np.array(valid, dtype="S"))
