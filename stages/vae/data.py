@@ -52,11 +52,11 @@ def pack_trajectories(rels: list[np.ndarray], names: list[str], dt: float) -> Tr
 
 
 def load_split(
-    path: str | Path, split: str = "train", num_trajectories: int = 0, min_length: int = 1
+    path: str | Path, split: str = "train", num_trajectories: int = 0, min_length: int = 1, why: str = ""
 ) -> TrajectorySet:
     """Load the first ``num_trajectories`` (0: all) trajectories of ``split`` that have >= min_length steps.
 
-    ``split`` is ``train``, ``valid`` or ``all``. A dataset without the split's mask falls back to all
+    ``why`` explains ``min_length`` in the error message. ``split`` is ``train``, ``valid`` or ``all``. A dataset without the split's mask falls back to all
     trajectories (``train``) or to none (``valid``).
     """
     with open_dataset(path) as ds:
@@ -76,7 +76,8 @@ def load_split(
         dt = ds.dt
     if not rels:
         raise UsageError(
-            f"{path}: no '{split}' trajectories with at least {min_length} steps; use a larger dataset"
+            f"{path}: no '{split}' trajectories with at least {min_length} steps{why}; use a dataset with longer "
+            "trajectories" + (" or change those settings" if why else "")
         )
     return pack_trajectories(rels, kept, dt)
 

@@ -74,7 +74,10 @@ def run(
     """Train ``model`` on ``dataset`` with the resolved config ``cfg``; evaluate it when training is done."""
     if model == "autoregressive":
         ar_train.validate(cfg)
-        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg))
+        why = (f" (a training slice is model.context_steps {cfg['model']['context_steps']} + train.rollouts "
+               f"{cfg['train']['rollouts']} x model.steps {cfg['model']['steps']} steps, from step 1)")
+        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg) + 1,
+                          why=why)
         res = ar_train.train(cfg, data, resume=resume, progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
         out = Output(model, dict(cfg["model"]), res.params,
                      {"mean": np.asarray(res.norm.mean), "std": np.asarray(res.norm.std)}, {},
@@ -83,7 +86,8 @@ def run(
                                 "final": {k: float(v[-1]) for k, v in res.curves.items() if len(v)}}
     elif model == "spline":
         spline_train.validate(cfg)
-        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=cfg["train"]["slice_steps"])
+        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=cfg["train"]["slice_steps"],
+                          why=" (train.slice_steps)")
         res = spline_train.train(cfg, data, resume=resume, progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
         out = Output(model, dict(cfg["model"]), res.params,
                      {"lo": np.asarray(res.norm.lo), "hi": np.asarray(res.norm.hi)}, {},
@@ -120,7 +124,7 @@ def evaluate(out: Output, cfg: dict, dataset: str | Path, train: TrajectorySet |
         from stages.vae import ar_eval
 
         if train is None:
-            train = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg))
+            train = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg) + 1)
         held, source = heldout_set(dataset, train, min_length=1)
         metrics, plot = ar_eval.evaluate(lm, held, cfg)
     else:
