@@ -447,15 +447,24 @@ def _iteration_trace(gmm_after: GMM, info: dict, batch, has_aux: bool) -> dict:
 
 
 def run(log_density, gmm: GMM, key, num_iterations: int, samples_per_component: int, config: Config,
-        has_aux: bool = False):
-    """The un-jitted core of :func:`fit` (call it inside your own jit): a ``lax.scan`` of :func:`step`."""
+        has_aux: bool = False, callback: Callable | None = None, callback_every: int = 0):
+    """The un-jitted core of :func:`fit` (call it inside your own jit): a ``lax.scan`` of :func:`step`.
+
+    With ``callback`` and ``callback_every > 0``, ``callback(iteration, max_log_density)`` runs on the
+    host (``jax.debug.callback``) after every ``callback_every``-th iteration (for progress bars).
+    """
     gmm = start(gmm, config)
 
-    def body(g, k):
+    def body(g, xs):
+        k, i = xs
         g2, info, batch = step(log_density, g, k, samples_per_component, config, has_aux)
-        return g2, _iteration_trace(g2, info, batch, has_aux)
+        tr = _iteration_trace(g2, info, batch, has_aux)
+        if callback is not None and callback_every > 0:
+            jax.lax.cond((i + 1) % callback_every == 0,
+                         lambda: jax.debug.callback(callback, i + 1, tr["max_log_density"]), lambda: None)
+        return g2, tr
 
-    return jax.lax.scan(body, gmm, jax.random.split(key, num_iterations))
+    return jax.lax.scan(body, gmm, (jax.random.split(key, num_iterations), jnp.arange(num_iterations)))
 
 
 @partial(jax.jit, static_argnames=("num_iterations", "samples_per_component", "config", "has_aux"))

@@ -1,0 +1,46 @@
+# Thesis 4.4 "Slalom" (Fig. 28), closed-loop MPC: three boxes in a line with 0.75 m gaps (two of
+# 0.5 m x 0.5 m, then one of 0.4 m x 0.4 m) and six goals beside them, visited in the order
+# top-middle, bottom-right, top-right, bottom-middle, top-left, bottom-left. Our placement: boxes along
+# x at x = -1.25, 0, 1.2 (y = 0), goals 0.7 m above (+y) / below (-y) the box centres; the robot starts
+# below the gap between the first two boxes, facing +y. MPC overrides of 4.4: Table A.14 weights,
+# knee point offset -0.2 m, rectangle tolerance 0.2, no mid goal; AR VAE, 2 s horizon, 70 iterations.
+name: Slalom
+description: slalom around three boxes through six goals (closed-loop MPC scenario)
+thesis: "4.4"
+vae: autoregressive
+horizon_s: 2.0
+iterations: 70
+start:
+  pose: standing
+  xy: [-0.625, -1.2]
+  yaw: 1.5707963
+goals:
+  sequence:
+    - [0.0, 0.7]
+    - [1.2, -0.7]
+    - [1.2, 0.7]
+    - [0.0, -0.7]
+    - [-1.25, 0.7]
+    - [-1.25, -0.7]
+  reach_tolerance: 0.15
+obstacles:
+  rectangles:
+    - {center: [-1.25, 0.0], size: [0.5, 0.5]}
+    - {center: [0.0, 0.0], size: [0.5, 0.5]}
+    - {center: [1.2, 0.0], size: [0.4, 0.4]}
+weights:
+  obs_avoid_additional: 10000
+  step_obs_avoid_feet: 8000
+  indbias_slip: 7200000
+  goal_pos_end: 9600
+  goal_pos_mid: 0
+  goal_pos_end_steps: 1200
+tolerances:
+  obs_rect_tol: 0.2
+collision:
+  knee_offset: [-0.2, 0.0]
+mpc:
+  duration_s: 45.0
+  replan_steps: 50
+  delays: [0, 7, 15]
+  repeats: 3

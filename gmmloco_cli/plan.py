@@ -1,0 +1,194 @@
+"""``gmmloco plan``: GMMVI trajectory optimisation in a VAE latent space (thesis 3.4, 4.3).
+
+Wiring only: parse options, load scenario / VAE / start state, resolve the config, call
+``stages.plan.stage.run`` (or ``stages.plan.evaluate.evaluate`` with --eval), save and print.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from gmmloco_cli.common import emit, log, progress
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHIPPED_VAES = {"autoregressive": "artifacts/vae-ar.h5", "spline": "artifacts/vae-spline.h5"}
+DEFAULT_DATASET = "artifacts/dataset.h5"
+
+
+def _shipped(rel: str) -> Path:
+    """A shipped artifact path: relative to the working directory if it exists there, else the repo."""
+    p = Path(rel)
+    if p.exists() or not (REPO_ROOT / rel).exists():
+        return p
+    return REPO_ROOT / rel
+
+
+def _vae_path(vae: str) -> tuple[Path, str]:
+    from stages.errors import ArtifactError
+
+    if vae in SHIPPED_VAES:
+        p = _shipped(SHIPPED_VAES[vae])
+        if not p.exists():
+            raise ArtifactError(
+                f"the shipped {vae} VAE {SHIPPED_VAES[vae]} does not exist yet; train it with `gmmloco train-vae "
+                f"--model {vae} --dataset artifacts/dataset.h5 --out {SHIPPED_VAES[vae]}` or pass --vae PATH")
+        return p, vae
+    p = Path(vae)
+    if not p.exists():
+        raise ArtifactError(f"VAE artifact {p} does not exist (--vae takes autoregressive, spline or a path)")
+    return p, str(p)
+
+
+def load_vae(path: Path):
+    """The LatentModel of a VAE artifact (tests may patch this)."""
+    from stages.vae import load_latent_model
+
+    return load_latent_model(path)
+
+
+def _list(as_json: bool) -> None:
+    from stages.plan.scenario import builtin_paths, load_scenario_file
+
+    rows = []
+    for stem, p in builtin_paths().items():
+        sc = load_scenario_file(p)
+        rows.append({"id": stem, "name": sc.name, "thesis": sc.thesis, "horizon_s": sc.horizon_s,
+                     "iterations": sc.iterations, "obstacles": len(sc.circles) + len(sc.rectangles),
+                     "step_obstacles": len(sc.step_circles) + len(sc.step_rectangles),
+                     "goals": len(sc.goal_sequence) or int(sc.goal_end is not None) + int(sc.goal_mid is not None),
+                     "file": str(p), "description": sc.description})
+    if as_json:
+        emit({"scenarios": rows}, as_json=True)
+        return
+    from rich.table import Table
+
+    from gmmloco_cli.common import out_console
+
+    t = Table(title="built-in scenarios (examples/scenarios)", title_justify="left")
+    for col in ("id", "name", "thesis", "horizon_s", "iterations", "obstacles", "step_obstacles", "goals"):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(*(json.dumps(r[c]) if isinstance(r[c], dict) else str(r[c]) for c in
+                    ("id", "name", "thesis", "horizon_s", "iterations", "obstacles", "step_obstacles", "goals")))
+    out_console.print(t)
+
+
+def plan(
+    scenario: str | None = typer.Option(None, "--scenario", help="Built-in scenario id/name (see --list-scenarios) or a scenario file."),
+    vae: str | None = typer.Option(None, "--vae", help="autoregressive, spline (the shipped artifacts/vae-ar.h5, vae-spline.h5) or a VAE artifact path [default: the scenario's, else autoregressive]."),
+    horizon: float | None = typer.Option(None, "--horizon", help="Planning horizon in seconds [default: the scenario's, else 6]."),
+    iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations [default: the scenario's for the VAE kind]."),
+    components: int | None = typer.Option(None, "--components", help="GMM components K [5]."),
+    samples: int | None = typer.Option(None, "--samples", help="Samples per component per iteration [50]."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of the GMM initialisation and sampling [0]."),
+    start: str | None = typer.Option(None, "--start", help="standing, or dataset:NAME:STEP (a dataset state, placed at the scenario's start)."),
+    dataset: Path | None = typer.Option(None, "--dataset", help=f"Dataset artifact for --start dataset:... and --eval [{DEFAULT_DATASET}]."),
+    config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding plan config keys."),
+    sets: list[str] = typer.Option([], "--set", help="Override a config key, e.g. --set weights.goal_pos_end=2e4 (repeatable)."),
+    out: Path | None = typer.Option(None, "--out", help="Plan artifact to write [plan.h5]; with --eval: a JSON summary (optional)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write a top-view PNG (Fig. 20 style; Fig. 19 style with --eval)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
+    list_scenarios: bool = typer.Option(False, "--list-scenarios", help="List the built-in scenarios and exit."),
+    eval_starts: int | None = typer.Option(None, "--eval", help="Evaluate like thesis 4.3: N start states x goals x seeds."),
+    eval_goals: int = typer.Option(2, "--eval-goals", help="Goals sampled per start state (--eval)."),
+    eval_seeds: int = typer.Option(2, "--eval-seeds", help="GMM seeds per configuration (--eval)."),
+) -> None:
+    """Optimise a reference trajectory for a scenario with GMMVI over a VAE latent space."""
+    from stages.errors import UsageError
+
+    if list_scenarios:
+        _list(as_json)
+        return
+    if scenario is None:
+        raise UsageError("--scenario is required (a built-in id such as wall_gap, or a file); see --list-scenarios")
+    from stages import artifact
+    from stages.plan import stage
+    from stages.plan.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    vae_path, vae_label = _vae_path(vae or sc.vae or "autoregressive")
+    if eval_starts is not None:
+        if eval_starts < 1 or eval_goals < 1 or eval_seeds < 1:
+            raise UsageError("--eval, --eval-goals and --eval-seeds must be >= 1")
+        for p in (out, plot):
+            if p is not None:
+                artifact.check_output(p, force)
+    else:
+        out = out or Path("plan.h5")
+        artifact.check_output(out, force)
+        if plot is not None:
+            artifact.check_output(plot, force)
+    model = load_vae(vae_path)
+    options = {"horizon_s": horizon, "iterations": iterations, "components": components, "samples": samples,
+               "seed": seed, "vae": vae_label}
+    cfg = stage.resolve_config(sc, model.kind, config_file=config_file, sets=sets, options=options)
+    ds = dataset if dataset is not None else _shipped(DEFAULT_DATASET)
+    if eval_starts is not None:
+        _evaluate(cfg, model, sc, eval_starts, eval_goals, eval_seeds, ds, out, plot, force, as_json, vae_label, vae_path)
+        return
+
+    from stages.plan.start import make_start
+
+    spec = start or "standing"
+    if start is None and sc.start_pose == "dataset":
+        raise UsageError(f"scenario {sc.name} starts from a dataset state: pass --start dataset:NAME:STEP")
+    start_state, start_info = make_start(spec, sc.start_xy, sc.start_yaw, ds if spec != "standing" else None)
+    log(f"plan: {sc.name} with {vae_label} ({model.kind}), {cfg['horizon_s']} s, {cfg['iterations']} iterations, "
+        f"{cfg['components']} x {cfg['samples']} samples")
+    with progress() as pr:
+        task = pr.task("compile + optimise", total=cfg["iterations"])
+        result = stage.run(cfg, {"model": model, "scenario": sc, "start": start_state},
+                           progress=lambda i, best: task.update(i, info=f"best {best:.4g}"))
+    inputs = {"vae": vae_path}
+    if start_info.get("dataset"):
+        inputs["dataset"] = start_info["dataset"]
+    manifest = artifact.make_manifest("plan", config=cfg, seed=cfg["seed"], inputs=inputs)
+    vae_info = {"kind": model.kind, "model_id": getattr(model, "model_id", ""), "path": str(vae_path)}
+    extra = {"out": str(out), "start": start_info, "vae_model_id": vae_info["model_id"],
+             "compilations": result.planner.num_compilations}
+    manifest.metrics.update({"start": start_info, "vae_model_id": vae_info["model_id"]})
+    stage.write_plan(out, result, manifest, force=force, vae_info=vae_info)
+    if plot is not None:
+        from stages.plan.plot import plot_plan
+
+        r = result.result
+        plot_plan(plot, sc, r.best_abs, r.sample_abs, r.component_abs, result.metrics["component_weights"],
+                  start_state.base_pos[:2], title=f"{sc.name} - {vae_label}, {cfg['horizon_s']} s, "
+                  f"{cfg['iterations']} it, best reward {result.metrics['best_reward']:.4g}", force=force)
+        extra["plot"] = str(plot)
+    emit(stage.json_result(result, vae_label, extra), as_json=as_json, title=f"plan {sc.name}")
+
+
+def _evaluate(cfg, model, sc, n, goals, seeds, dataset, out, plot, force, as_json, vae_label, vae_path) -> None:
+    from stages import artifact
+    from stages.plan.evaluate import evaluate
+
+    log(f"plan --eval: {sc.name} with {vae_label}, {n} starts x {goals} goals x {seeds} seeds")
+    with progress() as pr:
+        task = pr.task("evaluate", total=n * goals * seeds)
+        summary, runs = evaluate(cfg, model, sc, starts=n, goals=goals, seeds=seeds, dataset=dataset,
+                                 seed=cfg["seed"], progress=lambda done, total: task.update(done))
+    summary.update({"vae": vae_label, "horizon_s": cfg["horizon_s"], "iterations": cfg["iterations"]})
+    if plot is not None:
+        from stages.plan.plot import plot_eval
+
+        plot_eval(plot, runs, title=f"{sc.name} - {vae_label}, {cfg['horizon_s']} s, {len(runs)} runs", force=force)
+        summary["plot"] = str(plot)
+    if out is not None:
+        keep = ("start", "start_xy", "goal_end", "goal_mid", "seed", "plan_seconds", "iterations_per_second",
+                "final_common_reward", "goal_error_m", "start_mismatch", "obstacle_violation_steps",
+                "step_obstacle_violation_steps", "component_weights")
+        doc = {"summary": summary, "config": cfg, "vae": str(vae_path),
+               "runs": [{k: r[k] for k in keep} for r in runs]}
+        with artifact.atomic_path(out, force=force) as tmp:
+            tmp.write_text(json.dumps(doc, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+        summary["out"] = str(out)
+    emit(summary, as_json=as_json, title=f"plan --eval {sc.name}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("plan")(plan)

@@ -1,0 +1,114 @@
+"""Planar obstacles as fixed-size padded arrays, their potential functions (thesis 3.4.3, Eqs. 37-41)
+and exact inside tests (for violation counts). Pure JAX (works on numpy input too, via jnp).
+
+An :class:`Obstacles` set holds circles (centre [C, 2] m, radius [C] m) and rectangles (centre [R, 2]
+m, size [R, 2] m along the rectangle's own x/y axes, yaw [R] rad), each with a mask (1 real, 0 padding).
+Padding entries sit far away with unit size, so they are finite and contribute exactly 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from stages.robot.rotations import rot_z2
+
+PAD_CENTER = 1.0e4
+
+
+@struct.dataclass
+class Obstacles:
+    circle_center: Any  # [C, 2]
+    circle_radius: Any  # [C]
+    circle_mask: Any  # [C]
+    rect_center: Any  # [R, 2]
+    rect_size: Any  # [R, 2]
+    rect_yaw: Any  # [R]
+    rect_mask: Any  # [R]
+
+    @property
+    def capacity(self) -> tuple[int, int]:
+        return int(self.circle_radius.shape[0]), int(self.rect_yaw.shape[0])
+
+
+def capacity_for(n: int, minimum: int = 1) -> int:
+    """Padded size for n obstacles: the next power of two >= max(n, minimum)."""
+    n = max(int(n), int(minimum), 1)
+    return 1 << (n - 1).bit_length()
+
+
+def make_obstacles(circles: Sequence[tuple[Sequence[float], float]] = (),
+                   rects: Sequence[tuple[Sequence[float], Sequence[float], float]] = (),
+                   capacity: tuple[int, int] | None = None) -> Obstacles:
+    """circles: [(centre xy, radius)], rects: [(centre xy, size xy, yaw)] -> padded float32 arrays."""
+    C, R = capacity if capacity is not None else (capacity_for(len(circles)), capacity_for(len(rects)))
+    if len(circles) > C or len(rects) > R:
+        raise ValueError(f"{len(circles)} circles / {len(rects)} rectangles exceed the capacity {C} / {R}")
+    cc = np.full((C, 2), PAD_CENTER, np.float32)
+    cr = np.ones(C, np.float32)
+    cm = np.zeros(C, np.float32)
+    for i, (c, r) in enumerate(circles):
+        cc[i], cr[i], cm[i] = c, r, 1.0
+    rc = np.full((R, 2), PAD_CENTER, np.float32)
+    rs = np.ones((R, 2), np.float32)
+    ry = np.zeros(R, np.float32)
+    rm = np.zeros(R, np.float32)
+    for i, (c, s, y) in enumerate(rects):
+        rc[i], rs[i], ry[i], rm[i] = c, s, y, 1.0
+    return Obstacles(cc, cr, cm, rc, rs, ry, rm)
+
+
+def smoothstep(a: Any) -> Any:
+    """Eq. 37: 0 for a <= 0, 1 for a >= 1, 3a^2 - 2a^3 between."""
+    a = jnp.clip(a, 0.0, 1.0)
+    return a * a * (3.0 - 2.0 * a)
+
+
+def circle_potential(p: Any, obs: Obstacles, tol: Any) -> Any:
+    """Eq. 38 summed over circles: p [..., 2] -> [...]."""
+    d2 = jnp.sum((p[..., None, :] - obs.circle_center) ** 2, -1)
+    f = smoothstep(1.0 - d2 / (obs.circle_radius + tol) ** 2)
+    return jnp.sum(f * obs.circle_mask, -1)
+
+
+def _local(p: Any, obs: Obstacles) -> Any:
+    """Points in each rectangle's frame: p [..., 2] -> [..., R, 2] (R_z(yaw)^T (p - centre))."""
+    d = p[..., None, :] - obs.rect_center
+    return jnp.einsum("rji,...rj->...ri", rot_z2(obs.rect_yaw), d)
+
+
+def rect_potential(p: Any, obs: Obstacles, tol: Any, expos: Sequence[int], weights: Sequence[float]) -> Any:
+    """Eq. 39 summed over rectangles (multi-ellipsoid with stretch): p [..., 2] -> [...].
+
+    expos are even integers (static); weights are normalised to sum 1.
+    """
+    local = _local(p, obs)
+    size = obs.rect_size
+    stretch = 2.0 * tol * (0.25 + 0.5 * size / jnp.sum(size, -1, keepdims=True))
+    a2 = (2.0 * local / (size + stretch)) ** 2  # [..., R, 2]
+    wsum = float(sum(weights))
+    ells = 0.0
+    for e, w in zip(expos, weights, strict=True):
+        if int(e) != e or int(e) % 2:
+            raise ValueError(f"ellipsoid exponents must be even integers, got {e}")
+        ells = ells + (w / wsum) * jnp.sum(a2 ** (int(e) // 2), -1)
+    return jnp.sum(smoothstep(1.0 - ells) * obs.rect_mask, -1)
+
+
+def potential(p: Any, obs: Obstacles, circle_tol: Any, rect_tol: Any, expos: Sequence[int],
+              weights: Sequence[float]) -> Any:
+    """Sum of all obstacle potentials at p [..., 2] -> [...]."""
+    return circle_potential(p, obs, circle_tol) + rect_potential(p, obs, rect_tol, expos, weights)
+
+
+def inside(p: Any, obs: Obstacles) -> Any:
+    """Exact geometry, no tolerance: is p [..., 2] inside any real obstacle? -> bool [...]."""
+    d2 = jnp.sum((p[..., None, :] - obs.circle_center) ** 2, -1)
+    in_c = (d2 < obs.circle_radius**2) & (obs.circle_mask > 0)
+    local = _local(p, obs)
+    in_r = jnp.all(jnp.abs(local) < 0.5 * obs.rect_size, -1) & (obs.rect_mask > 0)
+    return jnp.any(in_c, -1) | jnp.any(in_r, -1)

@@ -1,0 +1,237 @@
+"""The jitted planner (Algorithm 2): GMMVI over a VAE's latent parameterisation, one compiled call.
+
+Build once for (VAE, horizon, K, S, iterations, reward statics), then call it with new start states,
+goals, weights, obstacles or an old MPC reference -- these are runtime inputs (:class:`Task`,
+``StartState``, the PRNG key) and do not recompile; the planner compiles again only if array shapes
+change (e.g. a scenario with more obstacles than the padded capacity)::
+
+    planner = Planner(model, PlannerSpec(horizon_steps=100, iterations=70))
+    task = build_task(scenario, config, planner.horizon_steps)
+    result, seconds = planner(start, task, jax.random.PRNGKey(0))
+    result = planner.plan(start, task.replace(goal_end=...), key)  # numpy PlanResult, no recompile
+
+The result holds the decoded best final sample (the best of ``final_samples_per_component`` fresh
+samples per component of the final GMM, Algorithm 2 line 9), the best sample of each component, a few
+mixture samples for plots, the final GMM and the per-iteration trace.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from stages.plan import gmmvi
+from stages.plan.obstacles import make_obstacles
+from stages.plan.rewards import (
+    DEFAULT_BASE_POINTS,
+    DEFAULT_KNEE_OFFSET,
+    DEFAULT_TOLERANCES,
+    DEFAULT_WEIGHTS,
+    REWARD_NAMES,
+    RewardStatic,
+    Task,
+    total_reward,
+    violations,
+)
+from stages.robot.representation import AbsTrajectory
+from stages.vae.api import Decoded, StartState
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSpec:
+    """Static planner settings (Table A.13 defaults). Changing any of these compiles a new planner."""
+
+    horizon_steps: int
+    num_components: int = 5
+    samples_per_component: int = 50
+    iterations: int = 200
+    final_samples_per_component: int = 50
+    plot_samples: int = 5
+    diagonal: bool = True
+    init_std: float = 2.0
+    prior_mean: float = 0.0
+    prior_scale: float = 1.0
+    gmmvi: gmmvi.Config = gmmvi.Config()
+    reward: RewardStatic = RewardStatic()
+    progress_every: int = 0  # > 0: report (iteration, best log density) to Planner.progress_sink
+
+
+class PlanResult(NamedTuple):
+    """Planner output (device arrays from ``__call__``, numpy from ``plan``). T = horizon steps."""
+
+    best_z: Any  # [D]
+    best_reward: Any  # []
+    best_terms: dict  # {name: weighted value}
+    best_rel: Any  # [T, 22]
+    best_abs: AbsTrajectory  # T steps
+    violations: dict  # obstacle_violation_steps, step_obstacle_violation_steps
+    component_z: Any  # [K, D] best final sample per component
+    component_reward: Any  # [K]
+    component_abs: AbsTrajectory  # [K, T, ...]
+    sample_abs: AbsTrajectory  # [P, T, ...] mixture samples for plots
+    gmm: gmmvi.GMM
+    trace: dict  # per-iteration arrays (see gmmvi.fit) incl. best_aux = weighted terms of the best sample
+
+
+def _f32(tree: Any) -> Any:
+    return jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), tree)
+
+
+def _crop(d: Decoded, T: int) -> Decoded:
+    if d.rel.shape[0] == T:
+        return d
+    return d._replace(rel=d.rel[:T], abs=AbsTrajectory(*(a[:T] for a in d.abs)))
+
+
+class Planner:
+    """Callable planner for one latent model and :class:`PlannerSpec`; see the module docstring."""
+
+    def __init__(self, model: Any, spec: PlannerSpec):
+        self.model = model
+        self.spec = spec
+        self.horizon_steps = int(spec.horizon_steps)
+        self.dim = int(model.param_dim(self.horizon_steps))
+        self.trace_count = 0
+        self.compile_seconds: list[float] = []
+        self._compiled: dict[Any, Any] = {}
+        self._jitted = jax.jit(self._impl)
+        self.progress_sink = None  # callable(iteration, best_log_density), used if spec.progress_every > 0
+
+    def _on_iteration(self, i: Any, value: Any) -> None:
+        if self.progress_sink is not None:
+            self.progress_sink(int(i), float(value))
+
+    # -- the compiled function ---------------------------------------------------------------
+
+    def decode(self, z: Any, start: StartState) -> Decoded:
+        return _crop(self.model.decode(z, start, self.horizon_steps), self.horizon_steps)
+
+    def log_density(self, start: StartState, task: Task, z: Any) -> tuple[Any, dict]:
+        """log p~(z) = sum_k w_k r_k(decode(z)) and the weighted terms (Algorithm 2, lines 4-5)."""
+        return total_reward(self.decode(z, start), start, task, self.spec.reward)
+
+    def _impl(self, start: StartState, task: Task, key: Any) -> PlanResult:
+        self.trace_count += 1  # runs only while tracing: counts compilations
+        sp = self.spec
+        K, D = sp.num_components, self.dim
+        k_init, k_fit, k_final, k_plot = jax.random.split(key, 4)
+        gmm = gmmvi.init(k_init, K, D, prior_mean=sp.prior_mean, prior_scale=sp.prior_scale,
+                         init_std=sp.init_std, diagonal=sp.diagonal)
+
+        def ld(z):
+            return self.log_density(start, task, z)
+
+        gmm, trace = gmmvi.run(ld, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
+                               callback=self._on_iteration if sp.progress_every > 0 else None,
+                               callback_every=sp.progress_every)
+
+        xs = gmmvi.sample_components(gmm, k_final, sp.final_samples_per_component)  # [K, Sf, D]
+        vals = jax.vmap(jax.vmap(lambda z: ld(z)[0]))(xs)  # [K, Sf]
+        comp_idx = jnp.argmax(vals, axis=1)
+        comp_z = xs[jnp.arange(K), comp_idx]
+        comp_reward = vals[jnp.arange(K), comp_idx]
+        best_k = jnp.argmax(comp_reward)
+        best_z = comp_z[best_k]
+        best = self.decode(best_z, start)
+        best_reward, best_terms = total_reward(best, start, task, sp.reward)
+        comp_abs = jax.vmap(lambda z: self.decode(z, start).abs)(comp_z)
+        plot_z = gmmvi.sample(gmm, k_plot, sp.plot_samples)
+        sample_abs = jax.vmap(lambda z: self.decode(z, start).abs)(plot_z)
+        return PlanResult(best_z, best_reward, best_terms, best.rel, best.abs, violations(best, task),
+                          comp_z, comp_reward, comp_abs, sample_abs, gmm, trace)
+
+    # -- calling ------------------------------------------------------------------------------
+
+    @staticmethod
+    def _prepare(start: StartState, task: Task, key: Any) -> tuple:
+        return _f32(StartState(*start)), _f32(task), jnp.asarray(key, jnp.uint32)
+
+    @staticmethod
+    def _signature(args: tuple) -> Any:
+        leaves, tree = jax.tree.flatten(args)
+        return tree, tuple((a.shape, str(a.dtype)) for a in leaves)
+
+    def compile(self, start: StartState, task: Task, key: Any) -> float:
+        """Compile for these input shapes (no-op if done); returns the seconds it took (0 if cached)."""
+        args = self._prepare(start, task, key)
+        sig = self._signature(args)
+        if sig in self._compiled:
+            return 0.0
+        t0 = time.perf_counter()
+        self._compiled[sig] = self._jitted.lower(*args).compile()
+        dt = time.perf_counter() - t0
+        self.compile_seconds.append(dt)
+        return dt
+
+    def __call__(self, start: StartState, task: Task, key: Any) -> tuple[PlanResult, float]:
+        """Run one optimisation (compiling first if needed). Returns (device result, run seconds)."""
+        args = self._prepare(start, task, key)
+        self.compile(*args)
+        fn = self._compiled[self._signature(args)]
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn(*args))
+        return out, time.perf_counter() - t0
+
+    def plan(self, start: StartState, task: Task, key: Any) -> PlanResult:
+        """Like ``__call__`` but returns numpy arrays (and records ``last_seconds``)."""
+        out, self.last_seconds = self(start, task, key)
+        return jax.device_get(out)
+
+    @property
+    def num_compilations(self) -> int:
+        return self.trace_count
+
+    def terms(self, zs: Any, start: StartState, task: Task) -> dict[str, np.ndarray]:
+        """Weighted reward terms of a batch of samples zs [B, D] (numpy dict of [B] arrays)."""
+        if not hasattr(self, "_terms_fn"):
+            self._terms_fn = jax.jit(jax.vmap(lambda z, s, t: self.log_density(s, t, z)[1], in_axes=(0, None, None)))
+        s, t, _ = self._prepare(start, task, jnp.zeros(2, jnp.uint32))
+        return jax.device_get(self._terms_fn(jnp.asarray(zs, jnp.float32), s, t))
+
+
+# ----------------------------------------------------------------------------------------------
+# runtime task from a scenario and the resolved plan config
+# ----------------------------------------------------------------------------------------------
+
+
+def empty_reference(T: int) -> AbsTrajectory:
+    return AbsTrajectory(np.zeros((T, 3), np.float32), np.zeros((T, 3), np.float32),
+                         np.zeros((T, 4, 3), np.float32), np.zeros((T, 4), np.float32))
+
+
+def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: dict | None = None,
+               old_ref: AbsTrajectory | None = None, old_ref_mask: Any = None) -> Task:
+    """The runtime :class:`Task` for a scenario (its goals and obstacles) and a resolved plan config
+    (its ``weights``, ``tolerances``, ``collision`` sections). ``capacities`` fixes the padded obstacle
+    array sizes ({"obstacles": (C, R), "step_obstacles": (C, R)}) so that MPC replans never recompile."""
+    caps = capacities or {}
+    weights = {k: np.float32(config["weights"][k]) for k in REWARD_NAMES}
+    tol = {k: np.float32(config["tolerances"][k]) for k in DEFAULT_TOLERANCES}
+    col = config.get("collision", {})
+    end = scenario.active_end_goal
+    f = np.float32
+    return Task(
+        weights=weights,
+        tol=tol,
+        goal_mid=np.asarray(scenario.goal_mid or (0.0, 0.0), f),
+        goal_mid_active=f(scenario.goal_mid is not None),
+        goal_end=np.asarray(end or (0.0, 0.0), f),
+        goal_end_active=f(end is not None),
+        goal_yaw=f(scenario.goal_end_yaw or 0.0),
+        goal_yaw_active=f(scenario.goal_end_yaw is not None),
+        obstacles=make_obstacles(scenario.circles, scenario.rectangles, caps.get("obstacles")),
+        step_obstacles=make_obstacles(scenario.step_circles, scenario.step_rectangles, caps.get("step_obstacles")),
+        base_points=np.asarray(col.get("base_points", DEFAULT_BASE_POINTS), f),
+        knee_offset=np.asarray(col.get("knee_offset", DEFAULT_KNEE_OFFSET), f),
+        old_ref=empty_reference(horizon_steps) if old_ref is None else AbsTrajectory(*(np.asarray(a, f) for a in old_ref)),
+        old_ref_mask=np.zeros(horizon_steps, f) if old_ref_mask is None else np.asarray(old_ref_mask, f),
+    )
+
+
+def default_weights() -> dict[str, float]:
+    return dict(DEFAULT_WEIGHTS)

@@ -1,0 +1,344 @@
+"""Planner reward terms (thesis 3.4.1-3.4.4, 3.4.6), their default weights and tolerances.
+
+Each term is a small named function ``r_<name>(d, start, task, static) -> scalar`` of one decoded
+sample ``d`` (:class:`stages.vae.api.Decoded`: rel [T, 22], abs [T steps], latents, aux), the start
+state and the runtime :class:`Task`; the planner's log density is ``sum_k w_k r_k`` (Algorithm 2,
+line 5) with the weights in ``task.weights``. Penalties are <= 0; the two velocity regularisers are
+in [0, 1] (Eq. 33). Everything numeric in :class:`Task` (weights, tolerances, goals, obstacles, the
+start state, an old MPC reference) is a traced runtime input: changing it never recompiles. What is
+static (:class:`RewardStatic`): the VAE kind, the ellipsoid exponents/weights and the array shapes
+(horizon, obstacle capacities).
+
+Time indexing: decoded step k is k + 1 control steps after the current one, so with T steps the
+mid goal is checked at index T/2 - 1 (half the horizon ahead) and the end goal at T - 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax.numpy as jnp
+from flax import struct
+
+from stages.plan.obstacles import Obstacles, inside, potential
+from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
+from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
+from stages.robot.rotations import rot_z2, wrap_angle
+
+#: Table A.12 (+ two the table does not list, our choice: goal_angle_end, match_old_ref_abs).
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "z_in_range": 1.0e4,
+    "indbias_contact": 9.0,
+    "indbias_slip": 9.0e6,
+    "indbias_footz": 9.0e4,
+    "reg_base_angular_z_vel": 10.0,
+    "reg_base_linear_xy_vel": 10.0,
+    "spline_dphase_in_range": 1.0e4,
+    "spline_start_rel": 5.0e4,
+    "spline_start_abs": 5.0e5,
+    "goal_pos_end": 1.0e4,
+    "goal_pos_mid": 1.0e4,
+    "goal_pos_end_steps": 1.0e3,
+    "goal_angle_end": 1.0e4,
+    "obs_avoid_feet": 1.0e4,
+    "obs_avoid_additional": 2.0e4,
+    "obs_avoid_base": 1.0e4,
+    "step_obs_avoid_feet": 1.3e4,
+    "match_old_ref_abs": 1.0e4,
+}
+REWARD_NAMES: tuple[str, ...] = tuple(DEFAULT_WEIGHTS)
+SPLINE_TERMS: tuple[str, ...] = ("spline_dphase_in_range", "spline_start_rel", "spline_start_abs")
+#: The "common" rewards of the thesis's evaluation (4.3.1): all but the spline-specific ones.
+COMMON_TERMS: tuple[str, ...] = tuple(n for n in REWARD_NAMES if n not in SPLINE_TERMS)
+
+#: Tables A.10 and A.11 (scalars; runtime). step_obs_circle_tol is not in the tables: our choice.
+DEFAULT_TOLERANCES: dict[str, float] = {
+    "contact_max_total": 0.01,
+    "slip_max_step": 1.0e-4,  # m/s
+    "slip_max_total": 5.0e-4,
+    "footz_max_step": 0.02,  # m
+    "footz_max_total": 1.0e-6,
+    "z_max_autoregressive": 3.0,
+    "z_max_spline": 3.5,
+    "delta_lin": 0.4,  # m (rad for the angle goal)
+    "goal_end_steps_frac": 0.2,
+    "obs_circle_tol": 0.1,  # m
+    "obs_rect_tol": 0.25,
+    "step_obs_circle_tol": 0.1,
+    "step_obs_rect_tol": 0.15,
+    "foot_radius": FOOT_RADIUS,  # m
+}
+
+#: Table A.11 collision points (base frame, m): 8 around the base, one "knee" offset per foot.
+DEFAULT_BASE_POINTS: tuple[tuple[float, float], ...] = (
+    (-0.25, -0.16), (0.05, -0.16), (0.35, -0.16), (-0.25, 0.16), (0.05, 0.16), (0.35, 0.16), (-0.25, 0.0), (0.35, 0.0),
+)
+DEFAULT_KNEE_OFFSET: tuple[float, float] = (-0.175, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardStatic:
+    """Compile-time reward settings (Table A.11 ellipsoids; hashable)."""
+
+    kind: str = "autoregressive"  # selects z_max; the spline terms need the spline aux keys
+    obs_rect_ells_expos: tuple[int, ...] = (2, 4, 6)
+    obs_rect_ells_weights: tuple[float, ...] = (1.0, 1.0, 3.0)
+    step_obs_rect_ells_expos: tuple[int, ...] = (2, 4)
+    step_obs_rect_ells_weights: tuple[float, ...] = (1.0, 1.0)
+    dt: float = CONTROL_DT
+
+
+@struct.dataclass
+class Task:
+    """Runtime task parameters (all float32 arrays; a pytree).
+
+    weights/tol: dicts over :data:`REWARD_NAMES` / :data:`DEFAULT_TOLERANCES` keys (scalars).
+    goal_mid, goal_end [2] m (world xy); goal_yaw [] rad; *_active [] 0/1.
+    obstacles / step_obstacles: :class:`Obstacles`. base_points [8, 2], knee_offset [2] (base frame, m).
+    old_ref: AbsTrajectory of T steps aligned with the new plan's steps; old_ref_mask [T] (which steps
+    the match-old-reference reward compares; all 0 = off).
+    """
+
+    weights: dict
+    tol: dict
+    goal_mid: Any
+    goal_mid_active: Any
+    goal_end: Any
+    goal_end_active: Any
+    goal_yaw: Any
+    goal_yaw_active: Any
+    obstacles: Obstacles
+    step_obstacles: Obstacles
+    base_points: Any
+    knee_offset: Any
+    old_ref: AbsTrajectory
+    old_ref_mask: Any
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------
+
+
+def safe_norm(x: Any, axis: int = -1) -> Any:
+    """Euclidean norm with a finite gradient at 0."""
+    return jnp.sqrt(jnp.sum(x * x, axis) + 1e-12)
+
+
+def huber(a: Any, delta: Any) -> Any:
+    """Eq. 35: a^2 / (2 delta) inside |a| < delta, |a| - delta/2 outside."""
+    absa = jnp.abs(a)
+    return jnp.where(absa < delta, a * a / (2.0 * delta), absa - 0.5 * delta)
+
+
+def feet_velocity(d: Any, start: Any, dt: float) -> Any:
+    """World feet velocities [T, 4, 3] m/s by backward differences, step 0 from the start state."""
+    feet = d.abs.feet_pos
+    prev = jnp.concatenate([jnp.asarray(start.feet_pos)[None], feet[:-1]], 0)
+    return (feet - prev) / dt
+
+
+def collision_points(d: Any, task: Task) -> tuple[Any, Any, Any]:
+    """(base [T, 1, 2], feet [T, 4, 2], additional [T, 12, 2]) world xy points (Eq. 41)."""
+    base_xy = d.abs.base_pos[:, :2]
+    R = rot_z2(d.abs.base_rpy[:, 2])  # [T, 2, 2]
+    box = base_xy[:, None] + jnp.einsum("tij,pj->tpi", R, task.base_points)
+    feet_xy = d.abs.feet_pos[..., :2]
+    knees = feet_xy + jnp.einsum("tij,j->ti", R, task.knee_offset)[:, None]
+    return base_xy[:, None], feet_xy, jnp.concatenate([box, knees], 1)
+
+
+# ----------------------------------------------------------------------------------------------
+# base task (3.4.1)
+# ----------------------------------------------------------------------------------------------
+
+
+def r_z_in_range(d, start, task, static):
+    """Eq. 31: -(1/D) ||max(|z~| - z_max, 0)||^2 over the Cartesian latents."""
+    z_max = task.tol["z_max_spline"] if static.kind == "spline" else task.tol["z_max_autoregressive"]
+    return -jnp.mean(jnp.maximum(jnp.abs(d.latents) - z_max, 0.0) ** 2)
+
+
+def r_indbias_contact(d, start, task, static):
+    """Eq. 32: contacts that are not clearly 0 or 1, mean c(1 - c) above a tolerance."""
+    c = d.abs.contact
+    return -jnp.maximum(jnp.mean(c * (1.0 - c)) - task.tol["contact_max_total"], 0.0)
+
+
+def r_indbias_slip(d, start, task, static):
+    """Eq. 32: xy speed of feet in contact above s_slip_max_step, mean above s_slip_max_total."""
+    speed = safe_norm(feet_velocity(d, start, static.dt)[..., :2])
+    v = jnp.mean(d.abs.contact * jnp.maximum(speed - task.tol["slip_max_step"], 0.0))
+    return -jnp.maximum(v - task.tol["slip_max_total"], 0.0)
+
+
+def r_indbias_footz(d, start, task, static):
+    """Eq. 32: feet in contact above the flat ground (foot centre at r_foot) by more than s_footz_max_step."""
+    h = d.abs.feet_pos[..., 2] - task.tol["foot_radius"] - task.tol["footz_max_step"]
+    v = jnp.mean(d.abs.contact * jnp.maximum(h, 0.0))
+    return -jnp.maximum(v - task.tol["footz_max_total"], 0.0)
+
+
+def r_reg_base_angular_z_vel(d, start, task, static):
+    """Eq. 33: mean exp(-yaw_rate^2)."""
+    return jnp.mean(jnp.exp(-d.rel[:, YAW_RATE] ** 2))
+
+
+def r_reg_base_linear_xy_vel(d, start, task, static):
+    """Eq. 33: mean over steps of (exp(-vx^2) + exp(-vy^2)) / 2 (yaw-frame base velocity)."""
+    return jnp.mean(jnp.exp(-d.rel[:, VEL_XY] ** 2))
+
+
+# ----------------------------------------------------------------------------------------------
+# spline VAE terms (3.4.1); zero for models without the spline aux outputs
+# ----------------------------------------------------------------------------------------------
+
+
+def r_spline_dphase_in_range(d, start, task, static):
+    """Eq. 34: phase velocity outside mean +- 3 std (dataset z-score statistics)."""
+    if "dphase" not in d.aux:
+        return jnp.zeros(())
+    dev = jnp.abs(d.aux["dphase"] - d.aux["dphase_mean"]) - 3.0 * d.aux["dphase_std"]
+    return -jnp.mean(jnp.maximum(dev, 0.0) ** 2)
+
+
+def r_spline_start_rel(d, start, task, static):
+    """Sum of 2-norm errors of the model's current step vs the start state: base xy velocity, yaw rate,
+    feet in the base frame (12 values), contacts."""
+    if "start_rel" not in d.aux:
+        return jnp.zeros(())
+    e = d.aux["start_rel"] - jnp.asarray(start.rel)
+    return -(safe_norm(e[VEL_XY]) + jnp.abs(e[YAW_RATE]) + safe_norm(e[FEET]) + safe_norm(e[CONTACT]))
+
+
+def r_spline_start_abs(d, start, task, static):
+    """Sum of 2-norm errors of the model's current step vs the start state: base roll/pitch/yaw
+    (yaw wrapped), base position, world feet positions (12 values)."""
+    if "start_abs" not in d.aux:
+        return jnp.zeros(())
+    s = d.aux["start_abs"]
+    drot = jnp.asarray(s.base_rpy).reshape(3) - jnp.asarray(start.base_rpy)
+    drot = drot.at[2].set(wrap_angle(drot[2]))
+    dpos = jnp.asarray(s.base_pos).reshape(3) - jnp.asarray(start.base_pos)
+    dfeet = jnp.asarray(s.feet_pos).reshape(12) - jnp.asarray(start.feet_pos).reshape(12)
+    return -(safe_norm(drot) + safe_norm(dpos) + safe_norm(dfeet))
+
+
+# ----------------------------------------------------------------------------------------------
+# goals (3.4.2)
+# ----------------------------------------------------------------------------------------------
+
+
+def r_goal_pos_mid(d, start, task, static):
+    """Eq. 36: Huber distance of the base xy at half the horizon to the mid goal (if active)."""
+    T = d.abs.base_pos.shape[0]
+    err = d.abs.base_pos[max(T // 2 - 1, 0), :2] - task.goal_mid
+    return -0.5 * jnp.sum(huber(err, task.tol["delta_lin"])) * task.goal_mid_active
+
+
+def r_goal_pos_end(d, start, task, static):
+    """Eq. 36: Huber distance of the final base xy to the end goal (if active)."""
+    err = d.abs.base_pos[-1, :2] - task.goal_end
+    return -0.5 * jnp.sum(huber(err, task.tol["delta_lin"])) * task.goal_end_active
+
+
+def r_goal_angle_end(d, start, task, static):
+    """Eq. 36: Huber error of the final base yaw (wrapped) to the goal yaw (if active)."""
+    err = wrap_angle(d.abs.base_rpy[-1, 2] - task.goal_yaw)
+    return -0.5 * huber(err, task.tol["delta_lin"]) * task.goal_yaw_active
+
+
+def r_goal_pos_end_steps(d, start, task, static):
+    """Eq. 36: Huber distance to the end goal over the last g_end_steps = round(frac * T) steps,
+    weighted linearly up to 1 at the last step (if the end goal is active)."""
+    T = d.abs.base_pos.shape[0]
+    G = jnp.maximum(jnp.round(task.tol["goal_end_steps_frac"] * T), 1.0)
+    tt = jnp.arange(T, dtype=jnp.float32) - (T - G) + 1.0
+    w = jnp.where(tt >= 1.0, tt / G, 0.0)
+    e = jnp.sum(huber(d.abs.base_pos[:, :2] - task.goal_end, task.tol["delta_lin"]), -1)
+    return -0.5 * jnp.sum(w * e) * task.goal_end_active
+
+
+# ----------------------------------------------------------------------------------------------
+# obstacles (3.4.3, 3.4.4)
+# ----------------------------------------------------------------------------------------------
+
+
+def _obs(points, task, static):
+    return potential(points, task.obstacles, task.tol["obs_circle_tol"], task.tol["obs_rect_tol"],
+                     static.obs_rect_ells_expos, static.obs_rect_ells_weights)
+
+
+def r_obs_avoid_base(d, start, task, static):
+    """Eq. 40 for the base position: -(1/T) sum_t potential."""
+    base, _, _ = collision_points(d, task)
+    return -jnp.mean(jnp.sum(_obs(base, task, static), -1))
+
+
+def r_obs_avoid_feet(d, start, task, static):
+    """Eq. 40 for the four feet."""
+    _, feet, _ = collision_points(d, task)
+    return -jnp.mean(jnp.sum(_obs(feet, task, static), -1))
+
+
+def r_obs_avoid_additional(d, start, task, static):
+    """Eq. 40 for the 8 base bounding-box points and the 4 knee points (Eq. 41)."""
+    _, _, extra = collision_points(d, task)
+    return -jnp.mean(jnp.sum(_obs(extra, task, static), -1))
+
+
+def r_step_obs_avoid_feet(d, start, task, static):
+    """Eq. 42: step-obstacle potential at the feet, counted only in contact."""
+    f = potential(d.abs.feet_pos[..., :2], task.step_obstacles, task.tol["step_obs_circle_tol"],
+                  task.tol["step_obs_rect_tol"], static.step_obs_rect_ells_expos, static.step_obs_rect_ells_weights)
+    return -jnp.mean(jnp.sum(d.abs.contact * f, -1))
+
+
+# ----------------------------------------------------------------------------------------------
+# MPC (3.4.6)
+# ----------------------------------------------------------------------------------------------
+
+
+def r_match_old_ref_abs(d, start, task, static):
+    """Mean squared error to the old reference at the masked steps: world feet positions (12), base
+    position (3), base roll/pitch (2), contacts (4) -> mean over these 21 values, averaged over the mask."""
+    a, o = d.abs, task.old_ref
+    sq = jnp.concatenate([
+        ((a.feet_pos - o.feet_pos) ** 2).reshape(a.feet_pos.shape[0], 12),
+        (a.base_pos - o.base_pos) ** 2,
+        (a.base_rpy[:, :2] - o.base_rpy[:, :2]) ** 2,
+        (a.contact - o.contact) ** 2,
+    ], -1)
+    mse = jnp.mean(sq, -1)
+    return -jnp.sum(task.old_ref_mask * mse) / jnp.maximum(jnp.sum(task.old_ref_mask), 1.0)
+
+
+TERMS: dict[str, Callable] = {name: globals()[f"r_{name}"] for name in REWARD_NAMES}
+
+
+def reward_terms(d, start, task: Task, static: RewardStatic) -> dict[str, Any]:
+    """Unweighted values of every term for one decoded sample."""
+    return {name: fn(d, start, task, static) for name, fn in TERMS.items()}
+
+
+def total_reward(d, start, task: Task, static: RewardStatic) -> tuple[Any, dict[str, Any]]:
+    """(sum_k w_k r_k, {name: w_k r_k}) for one decoded sample."""
+    weighted = {k: task.weights[k] * v for k, v in reward_terms(d, start, task, static).items()}
+    return sum(weighted.values()), weighted
+
+
+# ----------------------------------------------------------------------------------------------
+# evaluation metrics (not differentiated)
+# ----------------------------------------------------------------------------------------------
+
+
+def violations(d, task: Task) -> dict[str, Any]:
+    """Time steps where any collision point is inside an obstacle (exact geometry, no tolerance), and
+    where a foot in contact (c > 0.5) is inside a step obstacle."""
+    base, feet, extra = collision_points(d, task)
+    pts = jnp.concatenate([base, feet, extra], 1)
+    obs_steps = jnp.sum(jnp.any(inside(pts, task.obstacles), -1))
+    in_step = inside(d.abs.feet_pos[..., :2], task.step_obstacles) & (d.abs.contact > 0.5)
+    return {"obstacle_violation_steps": obs_steps, "step_obstacle_violation_steps": jnp.sum(jnp.any(in_step, -1))}

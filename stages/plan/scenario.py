@@ -1,0 +1,411 @@
+"""Planning scenarios: a YAML (or JSON) file schema, its validation, the built-ins, and sampling.
+
+Schema (every key optional unless marked; unknown keys are errors; lengths m, angles rad)::
+
+    name: Step Checkerboard            # required, a string
+    description: ...                   # free text
+    thesis: "4.3"                      # where the scenario comes from
+    horizon_s: 6.0                     # planning horizon (> 0)
+    iterations: 200                    # or {autoregressive: 600, spline: 150}
+    vae: autoregressive                # the VAE the scenario was made for (autoregressive | spline)
+    start:
+      pose: standing                   # standing | dataset (dataset needs `--start dataset:NAME:STEP`)
+      xy: [0.0, 0.0]                   # where the current base is placed
+      yaw: 3.14159                     # its heading (dataset states are rotated to it)
+      sample: {x: [-0.2, 0.2], y: [-0.5, 0.5], yaw: [a, b]}   # --eval ranges (each optional)
+    goals:
+      end: [-1.5, 0.0]                 # end goal xy (optional)
+      mid: [-0.8, 0.3]                 # mid goal xy (optional)
+      end_yaw: 3.14159                 # end heading (optional)
+      sequence: [[2.0, 0.0], [0.0, 0.0]]   # MPC goal list (a single plan heads for the first)
+      reach_tolerance: 0.15            # MPC: distance at which the next goal becomes active
+      sample:                          # --eval goal sampling (one of the forms)
+        end: {x: [-2.0, -1.0], y: [-1.5, 1.5]}
+        mid: {x: [..], y: [..]}
+        two_goals: {max_total: 2.0, min_leg: 0.2}    # mid and end, path length and leg limits
+    obstacles:                         # normal obstacles (nothing of the robot may enter)
+      circles: [{center: [x, y], radius: r}]
+      rectangles: [{center: [x, y], size: [sx, sy], yaw: 0.0}]
+    step_obstacles:                    # holes: no foot contact inside; same shapes, plus
+      checkerboard: {center: [x, y], cell: 0.15, rows: 8, cols: 15, yaw: 0.0, phase: 0}
+    weights: {goal_pos_end: 13000}     # reward-weight overrides (names: stages.plan.rewards)
+    tolerances: {step_obs_rect_tol: 0.05}
+    collision: {knee_offset: [-0.2, 0.0]}
+    algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`)
+    mpc: {duration_s: 45.0, replan_steps: 50, delays: [0, 7, 15]}   # for execute --mpc
+
+A checkerboard of ``rows`` x ``cols`` cells (rows along the board's x axis) makes every second cell
+a hole, starting with the corner cell when ``phase`` is 0. Built-in scenarios live in
+``examples/scenarios``; refer to them by file stem (``step_checkerboard``) or by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from stages.errors import UsageError
+
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
+VAE_KINDS = ("autoregressive", "spline")
+
+_TOP = {"name", "description", "thesis", "horizon_s", "iterations", "vae", "start", "goals", "obstacles",
+        "step_obstacles", "weights", "tolerances", "collision", "algorithm", "mpc"}
+_START = {"pose", "xy", "yaw", "sample"}
+_GOALS = {"end", "mid", "end_yaw", "sequence", "reach_tolerance", "sample"}
+_GOAL_SAMPLE = {"end", "mid", "two_goals", "sequence"}
+_RANGE_KEYS = {"x", "y", "yaw"}
+_OBS = {"circles", "rectangles"}
+_STEP_OBS = {"circles", "rectangles", "checkerboard"}
+_CIRCLE = {"center", "radius"}
+_RECT = {"center", "size", "yaw"}
+_BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
+_COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
+              "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
+_ALGORITHM = {"components", "samples", "final_samples", "gmmvi"}
+_MPC = {"duration_s", "replan_steps", "delays", "repeats", "goal_repeats"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Shapes are plain tuples (world frame, m / rad)."""
+
+    name: str
+    source: str
+    description: str = ""
+    thesis: str = ""
+    horizon_s: float | None = None
+    iterations: dict | None = None  # {kind: int}
+    vae: str | None = None
+    start_pose: str = "standing"
+    start_xy: tuple[float, float] = (0.0, 0.0)
+    start_yaw: float = 0.0
+    start_sample: dict | None = None
+    goal_end: tuple[float, float] | None = None
+    goal_mid: tuple[float, float] | None = None
+    goal_end_yaw: float | None = None
+    goal_sequence: tuple[tuple[float, float], ...] = ()
+    reach_tolerance: float = 0.15
+    goal_sample: dict | None = None
+    circles: tuple = ()  # ((x, y), r)
+    rectangles: tuple = ()  # ((x, y), (sx, sy), yaw)
+    step_circles: tuple = ()
+    step_rectangles: tuple = ()
+    weights: dict = dataclasses.field(default_factory=dict)
+    tolerances: dict = dataclasses.field(default_factory=dict)
+    collision: dict = dataclasses.field(default_factory=dict)
+    algorithm: dict = dataclasses.field(default_factory=dict)
+    mpc: dict = dataclasses.field(default_factory=dict)
+    raw: dict = dataclasses.field(default_factory=dict)
+
+    def iterations_for(self, kind: str) -> int | None:
+        return None if self.iterations is None else self.iterations.get(kind)
+
+    def with_goals(self, end=None, mid=None, end_yaw=None) -> Scenario:
+        return dataclasses.replace(self, goal_end=None if end is None else tuple(map(float, end)),
+                                   goal_mid=None if mid is None else tuple(map(float, mid)),
+                                   goal_end_yaw=end_yaw)
+
+    def with_start(self, xy=None, yaw=None) -> Scenario:
+        return dataclasses.replace(self, start_xy=self.start_xy if xy is None else tuple(map(float, xy)),
+                                   start_yaw=self.start_yaw if yaw is None else float(yaw))
+
+    @property
+    def active_end_goal(self) -> tuple[float, float] | None:
+        if self.goal_end is not None:
+            return self.goal_end
+        return self.goal_sequence[0] if self.goal_sequence else None
+
+
+# ----------------------------------------------------------------------------------------------
+# validation helpers: every message names the field and says what is allowed
+# ----------------------------------------------------------------------------------------------
+
+
+class _Ctx:
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, field: str, msg: str) -> None:
+        raise UsageError(f"scenario {self.source}: '{field}' {msg}")
+
+    def keys(self, d: Any, field: str, allowed: set[str]) -> dict:
+        if not isinstance(d, Mapping):
+            self.fail(field, f"must be a mapping with keys from {sorted(allowed)}, got {d!r}")
+        for k in d:
+            if k not in allowed:
+                where = f"{field}.{k}" if field else str(k)
+                self.fail(where, f"is not a known key; allowed here: {', '.join(sorted(allowed))}")
+        return dict(d)
+
+    def number(self, v: Any, field: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            self.fail(field, f"must be a finite number, got {v!r}")
+        if positive and v <= 0:
+            self.fail(field, f"must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            self.fail(field, f"must be >= 0, got {v!r}")
+        return float(v)
+
+    def integer(self, v: Any, field: str, minimum: int = 1) -> int:
+        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+            self.fail(field, f"must be an integer >= {minimum}, got {v!r}")
+        return int(v)
+
+    def vec(self, v: Any, field: str, n: int = 2, *, positive: bool = False) -> tuple[float, ...]:
+        what = f"a list of {n} {'positive ' if positive else ''}numbers"
+        if not isinstance(v, list | tuple) or len(v) != n:
+            self.fail(field, f"must be {what}, got {v!r}")
+        return tuple(self.number(x, f"{field}[{i}]", positive=positive) for i, x in enumerate(v))
+
+    def interval(self, v: Any, field: str) -> tuple[float, float]:
+        lo, hi = self.vec(v, field)
+        return (min(lo, hi), max(lo, hi))
+
+    def string(self, v: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
+        if not isinstance(v, str) or (choices and v not in choices):
+            allowed = f"one of {', '.join(choices)}" if choices else "a string"
+            self.fail(field, f"must be {allowed}, got {v!r}")
+        return v
+
+
+def _shapes(ctx: _Ctx, d: Any, field: str, allowed: set[str]) -> tuple[list, list]:
+    d = ctx.keys(d if d is not None else {}, field, allowed)
+    circles, rects = [], []
+    for i, c in enumerate(_as_list(ctx, d.get("circles", []), f"{field}.circles")):
+        f = f"{field}.circles[{i}]"
+        c = ctx.keys(c, f, _CIRCLE)
+        if "center" not in c or "radius" not in c:
+            ctx.fail(f, "needs 'center' [x, y] and 'radius' (> 0)")
+        circles.append((ctx.vec(c["center"], f + ".center"), ctx.number(c["radius"], f + ".radius", positive=True)))
+    for i, r in enumerate(_as_list(ctx, d.get("rectangles", []), f"{field}.rectangles")):
+        f = f"{field}.rectangles[{i}]"
+        r = ctx.keys(r, f, _RECT)
+        if "center" not in r or "size" not in r:
+            ctx.fail(f, "needs 'center' [x, y] and 'size' [sx, sy] (> 0); 'yaw' is optional")
+        rects.append((ctx.vec(r["center"], f + ".center"), ctx.vec(r["size"], f + ".size", positive=True),
+                      ctx.number(r.get("yaw", 0.0), f + ".yaw")))
+    if "checkerboard" in d:
+        rects += _checkerboard(ctx, d["checkerboard"], f"{field}.checkerboard")
+    return circles, rects
+
+
+def _as_list(ctx: _Ctx, v: Any, field: str) -> list:
+    if not isinstance(v, list):
+        ctx.fail(field, f"must be a list, got {v!r}")
+    return v
+
+
+def _checkerboard(ctx: _Ctx, b: Any, field: str) -> list:
+    b = ctx.keys(b, field, _BOARD)
+    for k in ("center", "cell", "rows", "cols"):
+        if k not in b:
+            ctx.fail(field, "needs 'center', 'cell', 'rows' and 'cols' ('yaw', 'phase' optional)")
+    cx, cy = ctx.vec(b["center"], field + ".center")
+    cell = ctx.number(b["cell"], field + ".cell", positive=True)
+    rows, cols = ctx.integer(b["rows"], field + ".rows"), ctx.integer(b["cols"], field + ".cols")
+    yaw = ctx.number(b.get("yaw", 0.0), field + ".yaw")
+    phase = ctx.integer(b.get("phase", 0), field + ".phase", minimum=0) % 2
+    c, s = math.cos(yaw), math.sin(yaw)
+    out = []
+    for i in range(rows):
+        for j in range(cols):
+            if (i + j) % 2 != phase:
+                continue
+            lx, ly = (i - (rows - 1) / 2) * cell, (j - (cols - 1) / 2) * cell
+            out.append(((cx + c * lx - s * ly, cy + s * lx + c * ly), (cell, cell), yaw))
+    return out
+
+
+def _xy_ranges(ctx: _Ctx, d: Any, field: str) -> dict:
+    d = ctx.keys(d, field, _RANGE_KEYS)
+    return {k: ctx.interval(v, f"{field}.{k}") for k, v in d.items()}
+
+
+def _goal_sample(ctx: _Ctx, d: Any, field: str) -> dict:
+    d = ctx.keys(d, field, _GOAL_SAMPLE)
+    out: dict[str, Any] = {}
+    for k in ("end", "mid"):
+        if k in d:
+            out[k] = _xy_ranges(ctx, d[k], f"{field}.{k}")
+            if set(out[k]) - {"x", "y"} or len(out[k]) != 2:
+                ctx.fail(f"{field}.{k}", "needs exactly 'x' and 'y' ranges")
+    for k in ("two_goals", "sequence"):
+        if k in d:
+            allowed = {"max_total", "min_leg"} | ({"count"} if k == "sequence" else set())
+            s = ctx.keys(d[k], f"{field}.{k}", allowed)
+            out[k] = {"max_total": ctx.number(s.get("max_total", 2.0), f"{field}.{k}.max_total", positive=True),
+                      "min_leg": ctx.number(s.get("min_leg", 0.2), f"{field}.{k}.min_leg", nonneg=True)}
+            if k == "sequence":
+                out[k]["count"] = ctx.integer(s.get("count", 2), f"{field}.{k}.count")
+    return out
+
+
+def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
+    """Validate a scenario mapping (as loaded from YAML/JSON). UsageError naming the field otherwise."""
+    ctx = _Ctx(source)
+    d = ctx.keys(data, "", _TOP)
+    if "name" not in d:
+        ctx.fail("name", "is required (a string)")
+    kw: dict[str, Any] = {"name": ctx.string(d["name"], "name"), "source": source, "raw": json.loads(json.dumps(d))}
+    for k in ("description", "thesis"):
+        if k in d:
+            kw[k] = ctx.string(str(d[k]) if isinstance(d[k], int | float) else d[k], k)
+    if "horizon_s" in d:
+        kw["horizon_s"] = ctx.number(d["horizon_s"], "horizon_s", positive=True)
+    if "iterations" in d:
+        it = d["iterations"]
+        if isinstance(it, Mapping):
+            it = ctx.keys(it, "iterations", set(VAE_KINDS))
+            kw["iterations"] = {k: ctx.integer(v, f"iterations.{k}") for k, v in it.items()}
+        else:
+            n = ctx.integer(it, "iterations")
+            kw["iterations"] = {k: n for k in VAE_KINDS}
+    if "vae" in d:
+        kw["vae"] = ctx.string(d["vae"], "vae", VAE_KINDS)
+
+    s = ctx.keys(d.get("start", {}), "start", _START)
+    if "pose" in s:
+        kw["start_pose"] = ctx.string(s["pose"], "start.pose", ("standing", "dataset"))
+    if "xy" in s:
+        kw["start_xy"] = ctx.vec(s["xy"], "start.xy")
+    if "yaw" in s:
+        kw["start_yaw"] = ctx.number(s["yaw"], "start.yaw")
+    if "sample" in s:
+        kw["start_sample"] = _xy_ranges(ctx, s["sample"], "start.sample")
+
+    g = ctx.keys(d.get("goals", {}), "goals", _GOALS)
+    for k, name in (("end", "goal_end"), ("mid", "goal_mid")):
+        if g.get(k) is not None:
+            kw[name] = ctx.vec(g[k], f"goals.{k}")
+    if g.get("end_yaw") is not None:
+        kw["goal_end_yaw"] = ctx.number(g["end_yaw"], "goals.end_yaw")
+    if "sequence" in g:
+        seq = _as_list(ctx, g["sequence"], "goals.sequence")
+        kw["goal_sequence"] = tuple(ctx.vec(p, f"goals.sequence[{i}]") for i, p in enumerate(seq))
+    if "reach_tolerance" in g:
+        kw["reach_tolerance"] = ctx.number(g["reach_tolerance"], "goals.reach_tolerance", positive=True)
+    if "sample" in g:
+        kw["goal_sample"] = _goal_sample(ctx, g["sample"], "goals.sample")
+
+    kw["circles"], kw["rectangles"] = map(tuple, _shapes(ctx, d.get("obstacles"), "obstacles", _OBS))
+    kw["step_circles"], kw["step_rectangles"] = map(tuple, _shapes(ctx, d.get("step_obstacles"), "step_obstacles", _STEP_OBS))
+
+    from stages.plan.rewards import DEFAULT_TOLERANCES, DEFAULT_WEIGHTS
+
+    for key, allowed in (("weights", DEFAULT_WEIGHTS), ("tolerances", DEFAULT_TOLERANCES)):
+        sec = ctx.keys(d.get(key, {}), key, set(allowed))
+        kw[key] = {k: ctx.number(v, f"{key}.{k}") for k, v in sec.items()}
+    # values are type-checked against the plan config when it is resolved (stage.resolve_config)
+    kw["collision"] = ctx.keys(d.get("collision") or {}, "collision", _COLLISION)
+    kw["algorithm"] = ctx.keys(d.get("algorithm") or {}, "algorithm", _ALGORITHM)
+    m = ctx.keys(d.get("mpc", {}) or {}, "mpc", _MPC)
+    if "duration_s" in m:
+        ctx.number(m["duration_s"], "mpc.duration_s", positive=True)
+    if "replan_steps" in m:
+        ctx.integer(m["replan_steps"], "mpc.replan_steps")
+    if "delays" in m:
+        for i, v in enumerate(_as_list(ctx, m["delays"], "mpc.delays")):
+            ctx.integer(v, f"mpc.delays[{i}]", minimum=0)
+    kw["mpc"] = m
+    return Scenario(**kw)
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"scenario file {p} does not exist; `gmmloco plan --list-scenarios` shows the built-ins")
+    try:
+        text = p.read_text()
+        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+    except (OSError, ValueError, yaml.YAMLError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"scenario {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {first}") from exc
+    return parse_scenario(data, str(p))
+
+
+def builtin_paths() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.yaml"))}
+
+
+def list_scenarios() -> list[Scenario]:
+    return [load_scenario_file(p) for p in builtin_paths().values()]
+
+
+def _slug(s: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in s.strip().lower()).strip("_")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by file stem or name (case and spaces ignored), or a scenario file path."""
+    text = str(name_or_path)
+    p = Path(text)
+    if p.suffix in (".yaml", ".yml", ".json") or p.exists():
+        return load_scenario_file(p)
+    paths = builtin_paths()
+    key = _slug(text)
+    if key in paths:
+        return load_scenario_file(paths[key])
+    for sc in list_scenarios():
+        if _slug(sc.name) == key:
+            return sc
+    known = ", ".join(paths) or "(none found in examples/scenarios)"
+    raise UsageError(f"unknown scenario {text!r}; built-ins: {known}; or give a scenario file path")
+
+
+# ----------------------------------------------------------------------------------------------
+# sampling for --eval (numpy Generator)
+# ----------------------------------------------------------------------------------------------
+
+
+def _uniform(rng: np.random.Generator, r: tuple[float, float]) -> float:
+    return float(rng.uniform(r[0], r[1]))
+
+
+def _goal_chain(rng, start_xy, count: int, max_total: float, min_leg: float) -> list[tuple[float, float]]:
+    for _ in range(10000):
+        pts = [np.asarray(start_xy, float)]
+        for _ in range(count):
+            pts.append(pts[0] + rng.uniform(-max_total, max_total, size=2))
+        legs = [np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+        sep = min(np.linalg.norm(pts[i] - pts[j]) for i in range(len(pts)) for j in range(i))
+        if sum(legs) <= max_total and sep >= min_leg:
+            return [tuple(map(float, q)) for q in pts[1:]]
+    raise UsageError(f"cannot sample {count} goals with total length <= {max_total} m and legs >= {min_leg} m")
+
+
+def sample_start(sc: Scenario, rng: np.random.Generator) -> Scenario:
+    """Draw the start xy/yaw from ``start.sample`` (ranges absent there keep the scenario's values)."""
+    if not sc.start_sample:
+        return sc
+    xy = list(sc.start_xy)
+    for i, k in enumerate("xy"):
+        if k in sc.start_sample:
+            xy[i] = _uniform(rng, sc.start_sample[k])
+    yaw = _uniform(rng, sc.start_sample["yaw"]) if "yaw" in sc.start_sample else sc.start_yaw
+    return sc.with_start(xy, yaw)
+
+
+def sample_goals(sc: Scenario, rng: np.random.Generator) -> Scenario:
+    """Draw goals from ``goals.sample`` (keeps the file's goals when it has no sample section)."""
+    gs = sc.goal_sample or {}
+    if "two_goals" in gs:
+        mid, end = _goal_chain(rng, sc.start_xy, 2, **gs["two_goals"])
+        return sc.with_goals(end=end, mid=mid, end_yaw=sc.goal_end_yaw)
+    if "sequence" in gs:
+        s = gs["sequence"]
+        seq = _goal_chain(rng, sc.start_xy, s["count"], s["max_total"], s["min_leg"])
+        return dataclasses.replace(sc, goal_sequence=tuple(seq), goal_end=None)
+    end, mid = sc.goal_end, sc.goal_mid
+    if "end" in gs:
+        end = (_uniform(rng, gs["end"]["x"]), _uniform(rng, gs["end"]["y"]))
+    if "mid" in gs:
+        mid = (_uniform(rng, gs["mid"]["x"]), _uniform(rng, gs["mid"]["y"]))
+    return sc.with_goals(end=end, mid=mid, end_yaw=sc.goal_end_yaw)

@@ -1,0 +1,373 @@
+"""The plan stage as a library: ``default_config()``, ``resolve_config(...)``, ``run(...)``, and the
+plan artifact (kind ``plan``) writer and reader.
+
+Config precedence: defaults (Tables A.10-A.13) <- the scenario's sections (horizon_s, iterations for
+the VAE kind, weights, tolerances, collision, algorithm) <- ``--config`` file <- ``--set`` <- options.
+
+Plan artifact layout (schema version 1), T = horizon steps, K components, D = z dims, I iterations::
+
+    /best        z [D], rel [T, 22], base_pos [T, 3], base_rpy [T, 3], feet_pos [T, 4, 3], contact [T, 4]
+                 (step k is k + 1 control steps (0.02 s) after the start)
+    /start       the StartState: context [2, 35], rel [22], base_pos [3], base_rpy [3], feet_pos [4, 3], contact [4]
+    /gmm         log_weights [K], means [K, D], chols [K, D] (diagonal: std) or [K, D, D]; attr diagonal
+    /components  best final sample per component: z [K, D], reward [K], base_pos [K, T, 3], base_rpy,
+                 feet_pos [K, T, 4, 3], contact [K, T, 4]
+    /samples     a few mixture samples (for plots): base_pos [P, T, 3], base_rpy, feet_pos, contact
+    /trace       per iteration: elbo, best_reward, mean_reward, common_reward (best sample), log_weights
+                 [I, K], kl_bounds [I, K], update_success [I, K], component_mean_reward [I, K],
+                 component_best_reward [I, K], time_s [I] (elapsed, from the total: one compiled call),
+                 terms/<name> [I] (weighted terms of each iteration's best sample)
+    root attrs   scenario (JSON, as validated), scenario_name, vae_kind, vae_model_id, vae_path,
+                 horizon_steps, dt; the manifest's metrics are the ``gmmloco plan --json`` result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages import artifact
+from stages.config import merge, require, resolve
+from stages.errors import ArtifactError, UsageError
+from stages.plan import gmmvi
+from stages.plan.planner import Planner, PlannerSpec, PlanResult, build_task
+from stages.plan.rewards import (
+    COMMON_TERMS,
+    DEFAULT_BASE_POINTS,
+    DEFAULT_KNEE_OFFSET,
+    DEFAULT_TOLERANCES,
+    DEFAULT_WEIGHTS,
+    RewardStatic,
+)
+from stages.plan.scenario import Scenario
+from stages.robot.constants import CONTROL_DT
+from stages.robot.representation import AbsTrajectory
+from stages.robot.rotations import rpy_to_matrix, wrap_angle
+from stages.vae.api import StartState
+
+ETA_SEARCH = ("while", "unrolled", "parallel")
+
+
+def default_config() -> dict[str, Any]:
+    return {
+        "vae": "autoregressive",
+        "horizon_s": 6.0,
+        "iterations": 200,
+        "components": 5,
+        "samples": 50,
+        "final_samples": 50,
+        "seed": 0,
+        "gmmvi": {
+            "temperature": 1.0,
+            "initial_kl_bound": 1.0,
+            "min_kl_bound": 1.0e-3,
+            "max_kl_bound": 1.0,
+            "kl_bound_inc": 1.15,
+            "kl_bound_dec": 0.85,
+            "weight_stepsize": 1.0,
+            "eta_search": "while",
+            "init_std": 2.0,
+            "prior_mean": 0.0,
+            "prior_scale": 1.0,
+            "diagonal": True,
+        },
+        "weights": dict(DEFAULT_WEIGHTS),
+        "tolerances": dict(DEFAULT_TOLERANCES),
+        "collision": {
+            "base_points": [list(p) for p in DEFAULT_BASE_POINTS],
+            "knee_offset": list(DEFAULT_KNEE_OFFSET),
+            "obs_rect_ells_expos": [2, 4, 6],
+            "obs_rect_ells_weights": [1.0, 1.0, 3.0],
+            "step_obs_rect_ells_expos": [2, 4],
+            "step_obs_rect_ells_weights": [1.0, 1.0],
+        },
+    }
+
+
+def scenario_overrides(sc: Scenario, kind: str) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if sc.horizon_s is not None:
+        out["horizon_s"] = sc.horizon_s
+    if sc.iterations_for(kind) is not None:
+        out["iterations"] = sc.iterations_for(kind)
+    for key in ("weights", "tolerances", "collision"):
+        if getattr(sc, key):
+            out[key] = dict(getattr(sc, key))
+    out.update(sc.algorithm)
+    return out
+
+
+def resolve_config(sc: Scenario, kind: str, *, config_file=None, sets=None, options=None) -> dict[str, Any]:
+    """defaults <- scenario <- config file <- --set <- options, then checked."""
+    try:
+        cfg = merge(default_config(), scenario_overrides(sc, kind))
+    except UsageError as exc:
+        raise UsageError(f"scenario {sc.source}: {exc}") from exc
+    cfg = resolve(cfg, config_file=config_file, sets=sets, options=options)
+    check_config(cfg)
+    return cfg
+
+
+def check_config(cfg: dict[str, Any]) -> None:
+    require(cfg["horizon_s"] > 0, f"horizon_s must be > 0 s, got {cfg['horizon_s']}")
+    for k, lo in (("iterations", 1), ("components", 1), ("samples", 2), ("final_samples", 1)):
+        require(isinstance(cfg[k], int) and cfg[k] >= lo, f"{k} must be an integer >= {lo}, got {cfg[k]!r}")
+    g = cfg["gmmvi"]
+    require(g["eta_search"] in ETA_SEARCH, f"gmmvi.eta_search must be one of {', '.join(ETA_SEARCH)}, got {g['eta_search']!r}")
+    require(0 < g["min_kl_bound"] <= g["initial_kl_bound"] <= g["max_kl_bound"],
+            "need 0 < gmmvi.min_kl_bound <= gmmvi.initial_kl_bound <= gmmvi.max_kl_bound")
+    require(g["temperature"] > 0 and g["init_std"] > 0 and g["prior_scale"] >= 0,
+            "gmmvi.temperature and gmmvi.init_std must be > 0, gmmvi.prior_scale >= 0")
+    c = cfg["collision"]
+    require(np.shape(c["base_points"]) == (8, 2), "collision.base_points must be 8 points [x, y] (base frame, m)")
+    require(np.shape(c["knee_offset"]) == (2,), "collision.knee_offset must be [x, y] (m)")
+    for pre in ("obs", "step_obs"):
+        e, w = c[f"{pre}_rect_ells_expos"], c[f"{pre}_rect_ells_weights"]
+        require(len(e) == len(w) and len(e) > 0 and all(int(v) == v and v > 0 and int(v) % 2 == 0 for v in e),
+                f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
+        require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
+    for k, v in cfg["tolerances"].items():
+        require(v >= 0, f"tolerances.{k} must be >= 0, got {v}")
+    require(cfg["tolerances"]["delta_lin"] > 0, "tolerances.delta_lin must be > 0")
+
+
+def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
+    return max(1, int(round(cfg["horizon_s"] / dt)))
+
+
+def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0) -> PlannerSpec:
+    g, c = cfg["gmmvi"], cfg["collision"]
+    keys = {f.name for f in dataclasses.fields(gmmvi.Config)}
+    return PlannerSpec(
+        horizon_steps=T,
+        num_components=cfg["components"],
+        samples_per_component=cfg["samples"],
+        iterations=cfg["iterations"],
+        final_samples_per_component=cfg["final_samples"],
+        diagonal=bool(g["diagonal"]),
+        init_std=g["init_std"],
+        prior_mean=g["prior_mean"],
+        prior_scale=g["prior_scale"],
+        gmmvi=gmmvi.Config(**{k: v for k, v in g.items() if k in keys}),
+        reward=RewardStatic(
+            kind=kind,
+            obs_rect_ells_expos=tuple(int(v) for v in c["obs_rect_ells_expos"]),
+            obs_rect_ells_weights=tuple(float(v) for v in c["obs_rect_ells_weights"]),
+            step_obs_rect_ells_expos=tuple(int(v) for v in c["step_obs_rect_ells_expos"]),
+            step_obs_rect_ells_weights=tuple(float(v) for v in c["step_obs_rect_ells_weights"]),
+        ),
+        progress_every=progress_every,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# metrics
+# ----------------------------------------------------------------------------------------------
+
+
+def rotation_angle(rpy_a: Any, rpy_b: Any) -> float:
+    Ra, Rb = rpy_to_matrix(np.asarray(rpy_a, float)), rpy_to_matrix(np.asarray(rpy_b, float))
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def start_mismatch(start: StartState, first: AbsTrajectory) -> float:
+    """Thesis 4.3.1: mean of base position error (m), base rotation angle (rad) and mean feet position
+    error (m) between the start state and the plan's first step (the spline VAE's reconstruction of the
+    current step; for the autoregressive VAE the first planned step, 0.02 s ahead)."""
+    pos = float(np.linalg.norm(np.asarray(first.base_pos).reshape(3) - np.asarray(start.base_pos)))
+    ang = rotation_angle(np.asarray(first.base_rpy).reshape(3), start.base_rpy)
+    feet = float(np.mean(np.linalg.norm(np.asarray(first.feet_pos).reshape(4, 3) - np.asarray(start.feet_pos), axis=-1)))
+    return (pos + ang + feet) / 3.0
+
+
+def plan_metrics(res: PlanResult, sc: Scenario, start: StartState, cfg: dict, first: AbsTrajectory,
+                 seconds: float, compile_seconds: float) -> dict[str, Any]:
+    end = sc.active_end_goal
+    T = np.asarray(res.best_abs.base_pos).shape[0]
+    xy = np.asarray(res.best_abs.base_pos)[:, :2]
+    goal_err = None if end is None else float(np.linalg.norm(xy[-1] - np.asarray(end)))
+    mid_err = None if sc.goal_mid is None else float(np.linalg.norm(xy[max(T // 2 - 1, 0)] - np.asarray(sc.goal_mid)))
+    yaw_err = None if sc.goal_end_yaw is None else float(abs(wrap_angle(float(np.asarray(res.best_abs.base_rpy)[-1, 2]) - sc.goal_end_yaw)))
+    terms = {k: float(v) for k, v in res.best_terms.items()}
+    return {
+        "horizon_s": float(cfg["horizon_s"]),
+        "iterations": int(cfg["iterations"]),
+        "components": int(cfg["components"]),
+        "samples": int(cfg["samples"]),
+        "plan_seconds": float(seconds),
+        "compile_seconds": float(compile_seconds),
+        "iterations_per_second": float(cfg["iterations"] / seconds) if seconds > 0 else None,
+        "best_reward": float(res.best_reward),
+        "common_reward": float(sum(terms[k] for k in COMMON_TERMS)),
+        "goal_error_m": goal_err,
+        "mid_goal_error_m": mid_err,
+        "end_yaw_error_rad": yaw_err,
+        "obstacle_violation_steps": int(res.violations["obstacle_violation_steps"]),
+        "step_obstacle_violation_steps": int(res.violations["step_obstacle_violation_steps"]),
+        "start_mismatch": start_mismatch(start, first),
+        "component_weights": [float(w) for w in np.exp(np.asarray(res.gmm.log_weights))],
+        "component_rewards": [float(r) for r in np.asarray(res.component_reward)],
+        "terms": terms,
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# run
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class PlanOutput:
+    result: PlanResult  # numpy
+    metrics: dict[str, Any]
+    config: dict[str, Any]
+    scenario: Scenario
+    start: StartState
+    first: AbsTrajectory  # the plan's version of the current step (see start_mismatch)
+    planner: Planner
+
+
+def first_step(model: Any, planner: Planner, res: PlanResult, start: StartState) -> AbsTrajectory:
+    """The plan's reconstruction of the current step (spline) or its first step (autoregressive)."""
+    import jax.numpy as jnp
+
+    d = planner.decode(jnp.asarray(res.best_z), StartState(*(jnp.asarray(a, jnp.float32) for a in start)))
+    if "start_abs" in d.aux:
+        return AbsTrajectory(*(np.asarray(a) for a in d.aux["start_abs"]))
+    return AbsTrajectory(*(np.asarray(a)[0] for a in res.best_abs))
+
+
+def run(config: dict[str, Any], inputs: dict[str, Any], *, key: Any = None, planner: Planner | None = None,
+        progress: Any = None) -> PlanOutput:
+    """Plan once. inputs: model (a LatentModel), scenario (Scenario), start (StartState).
+
+    ``planner``: reuse a compiled planner (must match the config's static settings). ``progress``: a
+    callable(iteration, best_log_density) for progress reports.
+    """
+    import jax
+
+    model, sc, start = inputs["model"], inputs["scenario"], inputs["start"]
+    T = horizon_steps(config, model.dt)
+    if planner is None:
+        every = max(1, config["iterations"] // 20) if progress is not None else 0
+        planner = Planner(model, planner_spec(config, model.kind, T, every))
+    planner.progress_sink = progress
+    task = build_task(sc, config, T)
+    key = jax.random.PRNGKey(config["seed"]) if key is None else key
+    compile_s = planner.compile(start, task, key)
+    res = planner.plan(start, task, key)
+    first = first_step(model, planner, res, start)
+    metrics = plan_metrics(res, sc, start, config, first, planner.last_seconds, compile_s)
+    return PlanOutput(res, metrics, config, sc, start, first, planner)
+
+
+# ----------------------------------------------------------------------------------------------
+# artifact
+# ----------------------------------------------------------------------------------------------
+
+
+def _put_abs(g: Any, traj: AbsTrajectory) -> None:
+    for name, a in zip(AbsTrajectory._fields, traj, strict=True):
+        g.create_dataset(name, data=np.asarray(a, np.float32))
+
+
+def _trace_arrays(res: PlanResult, seconds: float) -> dict[str, np.ndarray]:
+    tr = res.trace
+    I = np.asarray(tr["elbo"]).shape[0]
+    terms = {k: np.asarray(v) for k, v in tr["best_aux"].items()}
+    return {
+        "elbo": np.asarray(tr["elbo"]),
+        "best_reward": np.asarray(tr["max_log_density"]),
+        "mean_reward": np.asarray(tr["mean_log_density"]),
+        "common_reward": sum(terms[k] for k in COMMON_TERMS),
+        "log_weights": np.asarray(tr["log_weights"]),
+        "kl_bounds": np.asarray(tr["kl_bounds"]),
+        "update_success": np.asarray(tr["update_success"]).astype(np.int8),
+        "component_mean_reward": np.asarray(tr["component_mean_log_density"]),
+        "component_best_reward": np.asarray(tr["component_max_log_density"]),
+        "time_s": (np.arange(1, I + 1) * (seconds / max(I, 1))).astype(np.float64),
+        **{f"terms/{k}": v for k, v in terms.items()},
+    }
+
+
+def write_plan(path: str | Path, out: PlanOutput, manifest: artifact.Manifest, *, force: bool = False,
+               vae_info: dict[str, Any] | None = None) -> None:
+    res, vae_info = out.result, vae_info or {}
+    manifest.metrics.update(out.metrics)
+    with artifact.create(path, manifest, force=force) as w:
+        h = w.h5
+        b = h.create_group("best")
+        b.create_dataset("z", data=np.asarray(res.best_z, np.float32))
+        b.create_dataset("rel", data=np.asarray(res.best_rel, np.float32))
+        _put_abs(b, res.best_abs)
+        s = h.create_group("start")
+        for name, a in zip(StartState._fields, out.start, strict=True):
+            s.create_dataset(name, data=np.asarray(a, np.float32))
+        g = h.create_group("gmm")
+        g.attrs["diagonal"] = bool(res.gmm.diagonal)
+        for name in ("log_weights", "means", "chols"):
+            g.create_dataset(name, data=np.asarray(getattr(res.gmm, name), np.float32))
+        c = h.create_group("components")
+        c.create_dataset("z", data=np.asarray(res.component_z, np.float32))
+        c.create_dataset("reward", data=np.asarray(res.component_reward, np.float32))
+        _put_abs(c, res.component_abs)
+        _put_abs(h.create_group("samples"), res.sample_abs)
+        t = h.create_group("trace")
+        for k, v in _trace_arrays(res, out.metrics["plan_seconds"]).items():
+            t.create_dataset(k, data=v)
+        artifact.save_json_attr(h, "scenario", out.scenario.raw)
+        h.attrs["scenario_name"] = out.scenario.name
+        h.attrs["vae_kind"] = str(vae_info.get("kind", ""))
+        h.attrs["vae_model_id"] = str(vae_info.get("model_id", ""))
+        h.attrs["vae_path"] = str(vae_info.get("path", ""))
+        h.attrs["horizon_steps"] = int(np.asarray(res.best_rel).shape[0])
+        h.attrs["dt"] = float(CONTROL_DT)
+
+
+def read_plan(path: str | Path) -> dict[str, Any]:
+    """Read a plan artifact -> dict(best_abs, best_rel, best_z, start (StartState), components,
+    samples (AbsTrajectory [P, T]), gmm, trace, scenario (dict), attrs, manifest)."""
+    with artifact.open_artifact(path, "plan") as a:
+        h = a.h5
+        try:
+            def abs_of(g):
+                return AbsTrajectory(*(np.asarray(a[f"{g}/{n}"][()]) for n in AbsTrajectory._fields))
+
+            out = {
+                "best_abs": abs_of("best"),
+                "best_rel": np.asarray(a["best/rel"][()]),
+                "best_z": np.asarray(a["best/z"][()]),
+                "start": StartState(*(np.asarray(a[f"start/{n}"][()]) for n in StartState._fields)),
+                "components": {"z": np.asarray(a["components/z"][()]), "reward": np.asarray(a["components/reward"][()]),
+                               "abs": abs_of("components")},
+                "samples": abs_of("samples"),
+                "gmm": {k: np.asarray(a[f"gmm/{k}"][()]) for k in ("log_weights", "means", "chols")},
+                "trace": {k: np.asarray(v[()]) for k, v in a["trace"].items() if not hasattr(v, "keys")},
+                "terms": {k: np.asarray(v[()]) for k, v in a["trace/terms"].items()},
+                "scenario": artifact.load_json_attr(h, "scenario"),
+                "attrs": {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h.attrs.items()
+                          if k not in (artifact.MANIFEST_ATTR, "scenario")},
+                "manifest": a.manifest,
+            }
+        except KeyError as exc:
+            raise ArtifactError(f"{path} is an incomplete plan artifact ({exc}); rerun `gmmloco plan`") from exc
+    return out
+
+
+def json_result(out: PlanOutput, vae_label: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``gmmloco plan --json`` object (required keys first)."""
+    m = out.metrics
+    res = {"scenario": out.scenario.name, "vae": vae_label}
+    for k in ("horizon_s", "iterations", "plan_seconds", "iterations_per_second", "best_reward", "goal_error_m",
+              "obstacle_violation_steps", "step_obstacle_violation_steps", "start_mismatch", "component_weights"):
+        res[k] = m[k]
+    for k, v in m.items():
+        res.setdefault(k, v)
+    res.update(extra or {})
+    return json.loads(json.dumps(res, default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else o))
