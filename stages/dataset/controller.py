@@ -15,9 +15,8 @@ import numpy as np
 from stages.dataset.dynamics import RobotDynamics
 from stages.dataset.gait import GaitParams, TrotGait
 from stages.dataset.mpc import MpcParams, SrbdMpc
-from stages.dataset.swing import raibert_foothold, swing_point
+from stages.dataset.swing import raibert_foothold, rz, swing_point
 from stages.dataset.wbc import WbcParams, WholeBodyController
-from stages.robot import constants as C
 from stages.robot.rotations import matrix_to_rpy, rot_z, wrap_angle
 
 #: Shoulder points (base frame, m): hip x, hip y + thigh offset.
@@ -36,6 +35,7 @@ class ControllerParams:
     rot_kp: tuple[float, float, float] = (150.0, 150.0, 0.0)
     rot_kd: tuple[float, float, float] = (20.0, 20.0, 10.0)
     raibert_k: float = 0.03
+    ref_max_yaw_error: float = 0.15  # rad, the integrated yaw reference stays this close to the base yaw
     gait: GaitParams = field(default_factory=GaitParams)
     mpc: MpcParams = field(default_factory=MpcParams)
     wbc: WbcParams = field(default_factory=WbcParams)
@@ -67,11 +67,25 @@ class LocomotionController:
         self._target = np.zeros((4, 3))
         self._swing_dur = np.full(4, self.p.gait.swing_time)
         self.info = ControllerInfo(contact_plan=np.ones(4, bool))
+        self._ref_yaw = 0.0
+        self._t_prev: float | None = None
 
     def reset(self, t: float) -> None:
         self.gait = TrotGait(self.p.gait, t0=t)
         self._next_mpc = t
         self._prev_contact = np.ones(4, bool)
+        self._t_prev = None
+
+    def _update_reference(self, t: float, yaw: float, cmd: np.ndarray) -> None:
+        """Integrate the commanded yaw rate into a yaw reference that the MPC tracks (removes the
+        steady-state yaw-rate lag), clamped to ``ref_max_yaw_error`` from the actual yaw."""
+        if self._t_prev is None:
+            self._ref_yaw = yaw
+        else:
+            self._ref_yaw += cmd[2] * (t - self._t_prev)
+        self._t_prev = t
+        m = self.p.ref_max_yaw_error
+        self._ref_yaw = yaw + float(np.clip(wrap_angle(self._ref_yaw - yaw), -m, m))
 
     # ------------------------------------------------------------------------------------------
     def _foothold(self, f: int, t: float, t_td: float, base_xy, yaw, vel, cmd) -> np.ndarray:
@@ -91,6 +105,7 @@ class LocomotionController:
         pos = qpos[0:3]
         vel = qvel[0:3]
         omega = R @ qvel[3:6]
+        self._update_reference(t, yaw, cmd)
         self.gait.advance(t, cmd)
         contact = self.gait.contact_now()
         phase = self.gait.swing_phase(t)
@@ -118,14 +133,15 @@ class LocomotionController:
                 swing_acc[f] = ad + p.swing_kp * (pd - terms.feet[f]) + p.swing_kd * (vd - terms.feet_vel[f])
         # --- base task
         v_ref = np.zeros(3)
-        v_ref[:2] = rot_z(yaw)[:2, :2] @ cmd[:2]
+        Rz = rz(yaw)
+        v_ref[:2] = Rz[:2, :2] @ cmd[:2]
         base_acc = np.zeros(6)
         kp, kd = np.asarray(p.base_kp), np.asarray(p.base_kd)
         base_acc[:3] = kd * (v_ref - vel)
         base_acc[2] += kp[2] * (cmd[3] - pos[2])
-        rot_err = rot_z(yaw) @ np.array([-rpy[0], -rpy[1], 0.0])  # roll/pitch error, world frame
-        kp_rot = rot_z(yaw) @ np.diag(p.rot_kp) @ rot_z(yaw).T
-        kd_rot = rot_z(yaw) @ np.diag(p.rot_kd) @ rot_z(yaw).T
+        rot_err = Rz @ np.array([-rpy[0], -rpy[1], 0.0])  # roll/pitch error, world frame
+        kp_rot = (Rz * np.asarray(p.rot_kp)) @ Rz.T
+        kd_rot = (Rz * np.asarray(p.rot_kd)) @ Rz.T
         base_acc[3:] = kp_rot @ rot_err + kd_rot @ (np.array([0, 0, cmd[2]]) - omega)
         res = self.wbc.solve(terms, qvel, contact, f_mpc, swing_acc, base_acc)
         self.info = ControllerInfo(contact_plan=contact, mpc_status=self.info.mpc_status, wbc_status=res.status,
@@ -140,11 +156,11 @@ class LocomotionController:
         yaw = float(rpy[2])
         x0 = np.concatenate([rpy, com, omega, com_vel])
         tk = dt * np.arange(1, N + 1)
-        yaw_k = yaw + cmd[2] * tk
+        yaw_k = yaw + float(wrap_angle(self._ref_yaw - yaw)) + cmd[2] * tk
         vref = np.einsum("kij,j->ki", rot_z(yaw_k)[:, :2, :2], cmd[:2])
         xref = np.zeros((N, 12))
         xref[:, 2] = yaw_k
-        # integrate the reference com xy from the current position
+        # the reference com xy continues from the integrated reference
         xref[:, 3:5] = com[:2] + np.cumsum(vref, 0) * dt
         xref[:, 5] = cmd[3] + self.dyn.com_offset[2]
         xref[:, 8] = cmd[2]
@@ -166,7 +182,3 @@ class LocomotionController:
         self.info.mpc_status = sol.status
         self.info.mpc_iterations = sol.iterations
 
-
-def unwrap_to(angle: float, reference: float) -> float:
-    """``angle`` shifted by a multiple of 2 pi to be within pi of ``reference``."""
-    return reference + float(wrap_angle(angle - reference))

@@ -11,7 +11,10 @@ Dynamics, yaw-linearised and discretised with forward Euler (step ``dt``)::
     v'     = sum_i f_i / m + g
 
 Constraints: a 4-sided friction pyramid and 0 <= f_z <= f_max for feet in contact, f = 0 for swing feet.
-Cost: sum_k (x_k - xref_k)^T Q (x_k - xref_k) + u_k^T R u_k.
+Cost: sum_k (x_k - xref_k)^T Q (x_k - xref_k) + (u_k - uref_k)^T R (u_k - uref_k), where uref_k shares the
+weight equally among the stance feet (m g / n_stance vertically). Regularising towards that rather than
+towards zero matters: with ``u^T R u`` two-foot support costs twice four-foot support, and the optimum
+lets the body sag during trot.
 
 The QP keeps one sparsity pattern for every solve (swing feet are bounded to zero rather than removed),
 so OSQP is set up once and then only updated (values, bounds) and warm-started.
@@ -131,16 +134,14 @@ class SrbdMpc:
         self._solver.setup(
             P, np.zeros(self.nz), self._A, self._l, self._u, verbose=False, warm_starting=True,
             polishing=False, eps_abs=self.params.eps, eps_rel=self.params.eps, max_iter=self.params.max_iter,
-            adaptive_rho=True,
+            adaptive_rho=True, check_termination=5,
         )
         self._inv_ib = np.linalg.inv(self.inertia_body)
         self._last = None
 
-    def solve(
-        self, x0: np.ndarray, xref: np.ndarray, contact: np.ndarray, r: np.ndarray, f_ref: np.ndarray | None = None
-    ) -> MpcSolution:
+    def solve(self, x0: np.ndarray, xref: np.ndarray, contact: np.ndarray, r: np.ndarray) -> MpcSolution:
         """x0 [12]; xref [N, 12] (stages 1..N); contact [N, 4] bool (stages 0..N-1); r [N, 4, 3] foot minus com
-        (world, m) per stage; f_ref unused placeholder for API symmetry (forces are regularised to zero)."""
+        (world, m) per stage."""
         p = self.params
         N, dt = p.horizon, p.dt
         vals = self._const_vals.copy()
@@ -167,11 +168,12 @@ class SrbdMpc:
         is_z = np.tile([0.0, 0.0, 1.0], 4)[None]
         lo[self.n_eq + self.n_fr :] = (-fmax * (1 - is_z)).ravel()
         hi[self.n_eq + self.n_fr :] = fmax.ravel()
-        q = np.concatenate([-(self._qdiag * xref.ravel()), np.zeros(N * NU)])
+        uref = self._initial_guess(x0, xref, contact)[N * NX :]
+        q = np.concatenate([-(self._qdiag * xref.ravel()), -p.r_weight * uref])
         self._solver.update(q=q, l=lo, u=hi, Ax=vals[self._perm])
         if self._last is None:
             self._solver.warm_start(x=self._initial_guess(x0, xref, contact))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         z = res.x
         if z is None or not np.all(np.isfinite(z)):

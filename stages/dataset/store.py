@@ -30,7 +30,6 @@ from stages.dataset.layout import FIELDS, FPS, traj_name, validate_trajectory
 from stages.dataset.rollout import TrajectoryResult
 from stages.errors import ArtifactError, UsageError
 
-
 QUAT_DECIMALS = 6
 
 

@@ -7,11 +7,23 @@ one (the MIT / DFKI construction). Positions m, velocities m/s, accelerations m/
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from stages.robot.rotations import rot_z
-
 GRAVITY = 9.81
+
+
+def rz(yaw: float) -> np.ndarray:
+    """[3, 3] rotation about z (fast scalar version of ``stages.robot.rotations.rot_z``)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rz2(yaw: float) -> np.ndarray:
+    """[2, 2] planar rotation."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
 
 
 def smoothstep(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -66,11 +78,12 @@ def raibert_foothold(
     dt = max(time_to_touchdown, 0.0)
     wz = cmd[2]
     yaw_mid = yaw + 0.5 * wz * dt
-    v_cmd_w = rot_z(yaw_mid)[:2, :2] @ cmd[:2]
+    v_cmd_w = rz2(yaw_mid) @ cmd[:2]
     base_td = base_xy + v_cmd_w * dt
     yaw_td = yaw + wz * dt
-    shoulder = base_td + rot_z(yaw_td)[:2, :2] @ shoulder_body
-    v_cmd_td = rot_z(yaw_td)[:2, :2] @ cmd[:2]
+    R_td = rz2(yaw_td)
+    shoulder = base_td + R_td @ shoulder_body
+    v_cmd_td = R_td @ cmd[:2]
     v = vel_world[:2]
     h = cmd[3]
     offset = 0.5 * stance_time * v_cmd_td + k_vel * (v - v_cmd_td)
