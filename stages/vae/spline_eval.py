@@ -59,13 +59,13 @@ def evaluate(model: SplineLatentModel, heldout: TrajectorySet, train: Trajectory
         res: dict[str, list] = {}
         fit_err, fit_err_cart, fit_err_polar = [], [], []
         drifts: dict[str, list] = {}
+        h = min(H, min(int(heldout.lengths[i]) - n for i in idx))  # drift horizon: the same for all
         for j, i in enumerate(idx):
             rel = heldout.rel[i, : heldout.lengths[i]]
             out = to_numpy(paths_fn(jnp.asarray(rel)))
             T_z = out["mu"].shape[0]
             true = rel[:T_z]
             a = local_abs(rel, dt)
-            h = min(H, T_z - 1)
             for k in ("encoder_filtered", "encoder_unfiltered", "spline_filtered", "spline_unfiltered"):
                 res.setdefault(k, []).append((out[k], true))
                 pa = local_abs(out[k][: h + 1], dt)  # integrated from the true first pose (origin, yaw 0)
@@ -87,7 +87,7 @@ def evaluate(model: SplineLatentModel, heldout: TrajectorySet, train: Trajectory
                                        np.stack([x[2] for x in dd])[:, None], np.stack([x[3] for x in dd])[:, None])}
         metrics["heldout"] = {
             "trajectories": len(idx),
-            "drift_after_s": min(H, int(heldout.lengths[idx[0]]) - n) * dt,
+            "drift_after_s": h * dt,
             "paths": paths,
             "spline_fit_rmse": {
                 "all": float(np.sqrt(np.mean(np.concatenate(fit_err)))),
