@@ -69,7 +69,7 @@ def train_vae(
                                                 help="First N train trajectories (0: all; default AR 100, spline all)."),
     batch_size: int | None = typer.Option(None, "--batch-size", help="Batch size (default AR 1024, spline 16)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of initialisation, slices and sampling (default 0)."),
-    config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON config file (keys as in --json output)."),
+    config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON config file (keys as the config that `gmmloco info OUT` shows)."),
     sets: list[str] = typer.Option([], "--set", help="Override a config key: --set train.beta=0.02 (repeatable)."),
     plots: Path | None = typer.Option(None, "--plots", help="Folder for PNGs and metrics.json (default <out>_plots/)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from <out>.ckpt.h5."),
