@@ -11,7 +11,10 @@ and the parts folder is removed.
 Storage in the artifact (layout in :mod:`stages.dataset.layout`): float fields as float32 with HDF5's
 scale-offset filter keeping ``decimals`` (default 4) decimal digits, i.e. values are quantised to 1e-4
 (0.1 mm, 0.1 mrad, 0.1 mm/s, 1e-4 N m; max error 5e-5), then shuffle + gzip; ``base_quat`` keeps
-6 decimals (so it stays unit to 1e-6); ``time`` float64; ``contact`` bool, gzip.
+6 decimals (so it stays unit to 1e-6); ``time`` float64; ``contact`` bool, gzip. The float datasets get
+fill value NaN: with HDF5's default fill value 0, the scale-offset filter decodes values within one
+quantum of 0 as exactly 0 (errors up to 1e-4, and re-encoding decoded data is not idempotent); with a
+fill value that never occurs the error is at most half a quantum and rewriting is exact.
 """
 
 from __future__ import annotations
@@ -155,6 +158,8 @@ def write_dataset(
     kept = sorted((r for r in results if not r.fell), key=lambda r: r.index)
     names = [traj_name(r.index) for r in kept]
     valid = [n for n, r in zip(names, kept, strict=True) if valid_every > 0 and r.index % valid_every == valid_every - 1]
+    if not valid and valid_every > 0 and len(names) >= 2:  # small datasets: keep one for validation
+        valid = names[-1:]
     train = [n for n in names if n not in set(valid)]
     with artifact.create(out, manifest, force=force) as w:
         w.h5.attrs["fps"] = FPS
@@ -171,7 +176,7 @@ def write_dataset(
                 else:
                     digits = max(decimals, QUAT_DECIMALS) if field == "base_quat" else decimals
                     g.create_dataset(field, data=a.astype(np.float32), scaleoffset=digits, shuffle=True,
-                                     compression="gzip", compression_opts=6, chunks=a.shape)
+                                     compression="gzip", compression_opts=6, chunks=a.shape, fillvalue=np.nan)
             g.attrs["seed"] = r.seed
             g.attrs["fell"] = False
             g.attrs["index"] = r.index
