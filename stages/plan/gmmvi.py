@@ -447,24 +447,37 @@ def _iteration_trace(gmm_after: GMM, info: dict, batch, has_aux: bool) -> dict:
 
 
 def run(log_density, gmm: GMM, key, num_iterations: int, samples_per_component: int, config: Config,
-        has_aux: bool = False, callback: Callable | None = None, callback_every: int = 0):
+        has_aux: bool = False, callback: Callable | None = None, callback_every: int = 0,
+        keep_last_batch: bool = False):
     """The un-jitted core of :func:`fit` (call it inside your own jit): a ``lax.scan`` of :func:`step`.
 
     With ``callback`` and ``callback_every > 0``, ``callback(iteration, max_log_density)`` runs on the
     host (``jax.debug.callback``) after every ``callback_every``-th iteration (for progress bars).
+    With ``keep_last_batch`` it returns (gmm, trace, last) where last = (x [K, S, D], values [K, S],
+    aux [K, S, ...] or None): the samples of the final iteration (drawn before its update) and their
+    log densities, as Algorithm 2 picks its result from them.
     """
     gmm = start(gmm, config)
+    K, S = gmm.num_components, samples_per_component
 
-    def body(g, xs):
+    def body(carry, xs):
+        g, _ = carry
         k, i = xs
         g2, info, batch = step(log_density, g, k, samples_per_component, config, has_aux)
         tr = _iteration_trace(g2, info, batch, has_aux)
         if callback is not None and callback_every > 0:
             jax.lax.cond((i + 1) % callback_every == 0,
                          lambda: jax.debug.callback(callback, i + 1, tr["max_log_density"]), lambda: None)
-        return g2, tr
+        return (g2, batch if keep_last_batch else None), tr
 
-    return jax.lax.scan(body, gmm, (jax.random.split(key, num_iterations), jnp.arange(num_iterations)))
+    init_batch = None
+    if keep_last_batch:
+        shapes = jax.eval_shape(log_density, jnp.zeros((gmm.dim,), gmm.means.dtype))
+        aux0 = jax.tree.map(lambda a: jnp.zeros((K, S) + a.shape, a.dtype), shapes[1]) if has_aux else None
+        init_batch = (jnp.zeros((K, S, gmm.dim), gmm.means.dtype), jnp.zeros((K, S), gmm.means.dtype), aux0)
+    (gmm, last), trace = jax.lax.scan(body, (gmm, init_batch),
+                                      (jax.random.split(key, num_iterations), jnp.arange(num_iterations)))
+    return (gmm, trace, last) if keep_last_batch else (gmm, trace)
 
 
 @partial(jax.jit, static_argnames=("num_iterations", "samples_per_component", "config", "has_aux"))

@@ -10,9 +10,9 @@ change (e.g. a scenario with more obstacles than the padded capacity)::
     result, seconds = planner(start, task, jax.random.PRNGKey(0))
     result = planner.plan(start, task.replace(goal_end=...), key)  # numpy PlanResult, no recompile
 
-The result holds the decoded best final sample (the best of ``final_samples_per_component`` fresh
-samples per component of the final GMM, Algorithm 2 line 9), the best sample of each component, a few
-mixture samples for plots, the final GMM and the per-iteration trace.
+The result holds the decoded best sample of the final iteration (Algorithm 2, line 9: the samples the
+last iteration drew and scored), the best of those per component, a few samples of the final mixture
+for plots, the final GMM and the per-iteration trace.
 """
 
 from __future__ import annotations
@@ -50,7 +50,6 @@ class PlannerSpec:
     num_components: int = 5
     samples_per_component: int = 50
     iterations: int = 200
-    final_samples_per_component: int = 50
     plot_samples: int = 5
     diagonal: bool = True
     init_std: float = 2.0
@@ -70,7 +69,7 @@ class PlanResult(NamedTuple):
     best_rel: Any  # [T, 22]
     best_abs: AbsTrajectory  # T steps
     violations: dict  # obstacle_violation_steps, step_obstacle_violation_steps
-    component_z: Any  # [K, D] best final sample per component
+    component_z: Any  # [K, D] best sample of the final iteration per component
     component_reward: Any  # [K]
     component_abs: AbsTrajectory  # [K, T, ...]
     sample_abs: AbsTrajectory  # [P, T, ...] mixture samples for plots
@@ -119,31 +118,31 @@ class Planner:
         self.trace_count += 1  # runs only while tracing: counts compilations
         sp = self.spec
         K, D = sp.num_components, self.dim
-        k_init, k_fit, k_final, k_plot = jax.random.split(key, 4)
+        k_init, k_fit, k_plot = jax.random.split(key, 3)
         gmm = gmmvi.init(k_init, K, D, prior_mean=sp.prior_mean, prior_scale=sp.prior_scale,
                          init_std=sp.init_std, diagonal=sp.diagonal)
 
         def ld(z):
             return self.log_density(start, task, z)
 
-        gmm, trace = gmmvi.run(ld, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
-                               callback=self._on_iteration if sp.progress_every > 0 else None,
-                               callback_every=sp.progress_every)
-
-        xs = gmmvi.sample_components(gmm, k_final, sp.final_samples_per_component)  # [K, Sf, D]
-        vals = jax.vmap(jax.vmap(lambda z: ld(z)[0]))(xs)  # [K, Sf]
+        gmm, trace, (xs, vals, terms) = gmmvi.run(
+            ld, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
+            callback=self._on_iteration if sp.progress_every > 0 else None, callback_every=sp.progress_every,
+            keep_last_batch=True)
+        # Algorithm 2 line 9: the best of the final iteration's samples (and the best of each component)
         comp_idx = jnp.argmax(vals, axis=1)
         comp_z = xs[jnp.arange(K), comp_idx]
         comp_reward = vals[jnp.arange(K), comp_idx]
         best_k = jnp.argmax(comp_reward)
-        best_z = comp_z[best_k]
-        best = self.decode(best_z, start)
-        best_reward, best_terms = total_reward(best, start, task, sp.reward)
-        comp_abs = jax.vmap(lambda z: self.decode(z, start).abs)(comp_z)
-        plot_z = gmmvi.sample(gmm, k_plot, sp.plot_samples)
-        sample_abs = jax.vmap(lambda z: self.decode(z, start).abs)(plot_z)
-        return PlanResult(best_z, best_reward, best_terms, best.rel, best.abs, violations(best, task),
-                          comp_z, comp_reward, comp_abs, sample_abs, gmm, trace)
+        best_terms = jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms)
+        zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
+        rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
+        pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
+        best_abs = pick(abss, best_k)
+        best_dec = Decoded(rel=rels[best_k], abs=best_abs, latents=None, aux={})
+        return PlanResult(comp_z[best_k], comp_reward[best_k], best_terms, rels[best_k], best_abs,
+                          violations(best_dec, task), comp_z, comp_reward, pick(abss, jnp.arange(K)),
+                          pick(abss, jnp.arange(K, K + sp.plot_samples)), gmm, trace)
 
     # -- calling ------------------------------------------------------------------------------
 

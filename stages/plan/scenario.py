@@ -69,7 +69,7 @@ _RECT = {"center", "size", "yaw"}
 _BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
 _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
-_ALGORITHM = {"components", "samples", "final_samples", "gmmvi"}
+_ALGORITHM = {"components", "samples", "gmmvi"}
 _MPC = {"duration_s", "replan_steps", "delays", "repeats", "goal_repeats"}
 
 

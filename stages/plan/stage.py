@@ -60,7 +60,6 @@ def default_config() -> dict[str, Any]:
         "iterations": 200,
         "components": 5,
         "samples": 50,
-        "final_samples": 50,
         "seed": 0,
         "gmmvi": {
             "temperature": 1.0,
@@ -115,7 +114,7 @@ def resolve_config(sc: Scenario, kind: str, *, config_file=None, sets=None, opti
 
 def check_config(cfg: dict[str, Any]) -> None:
     require(cfg["horizon_s"] > 0, f"horizon_s must be > 0 s, got {cfg['horizon_s']}")
-    for k, lo in (("iterations", 1), ("components", 1), ("samples", 2), ("final_samples", 1)):
+    for k, lo in (("iterations", 1), ("components", 1), ("samples", 2)):
         require(isinstance(cfg[k], int) and cfg[k] >= lo, f"{k} must be an integer >= {lo}, got {cfg[k]!r}")
     g = cfg["gmmvi"]
     require(g["eta_search"] in ETA_SEARCH, f"gmmvi.eta_search must be one of {', '.join(ETA_SEARCH)}, got {g['eta_search']!r}")
@@ -148,7 +147,6 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         num_components=cfg["components"],
         samples_per_component=cfg["samples"],
         iterations=cfg["iterations"],
-        final_samples_per_component=cfg["final_samples"],
         diagonal=bool(g["diagonal"]),
         init_std=g["init_std"],
         prior_mean=g["prior_mean"],

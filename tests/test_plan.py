@@ -1,0 +1,146 @@
+"""The jitted planner and ``gmmloco plan`` end to end on untrained (randomly initialised) VAEs.
+
+Untrained VAEs make meaningless motions, so these tests check mechanics: one compilation for changing
+weights / goals / obstacles / start states, the best sample is what the rewards say, the optimisation
+improves the reward, the artifact, JSON, PNG, errors and --eval.
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from stages.plan import stage
+from stages.plan.planner import Planner, build_task
+from stages.plan.rewards import total_reward
+from stages.plan.scenario import load_scenario
+from stages.plan.start import make_start, standing_history
+from stages.plan.testing import untrained_model, write_untrained_vae
+
+JSON_KEYS = ("scenario", "vae", "horizon_s", "iterations", "plan_seconds", "iterations_per_second", "best_reward",
+             "goal_error_m", "obstacle_violation_steps", "step_obstacle_violation_steps", "start_mismatch",
+             "component_weights")
+
+
+@pytest.fixture(scope="module")
+def ar_model():
+    return untrained_model("autoregressive", size="tiny", seed=1)
+
+
+def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_model):
+    sc = load_scenario("wall_gap")
+    cfg = stage.resolve_config(sc, "autoregressive", options={"horizon_s": 0.8, "iterations": 12, "components": 3,
+                                                               "samples": 8})
+    T = stage.horizon_steps(cfg)
+    planner = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
+    start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
+    task = build_task(sc, cfg, T)
+    res = planner.plan(start, task, jax.random.PRNGKey(0))
+    assert planner.num_compilations == 1
+
+    # the returned best sample is the best final sample and its reward is what the rewards say
+    d = planner.decode(res.best_z, jax.tree.map(np.float32, start))
+    value, _ = total_reward(d, start, jax.tree.map(np.float32, task), planner.spec.reward)
+    assert float(value) == pytest.approx(float(res.best_reward), rel=1e-4)
+    assert float(res.best_reward) == pytest.approx(float(np.max(res.component_reward)), rel=1e-6)
+    np.testing.assert_allclose(res.best_abs.base_pos, d.abs.base_pos, atol=1e-5)
+    assert res.best_rel.shape == (T, 22) and res.component_abs.base_pos.shape == (3, T, 3)
+    assert res.trace["elbo"].shape == (12,) and res.trace["log_weights"].shape == (12, 3)
+    assert res.trace["max_log_density"][-1] > res.trace["max_log_density"][0]  # it optimises
+
+    # runtime inputs: weights, goals, obstacle positions, the start state and the key
+    weights = dict(task.weights, goal_pos_end=np.float32(5e4))
+    moved = sc.with_goals(end=(-1.0, 0.4))
+    task2 = build_task(moved, cfg, T, capacities={"obstacles": task.obstacles.capacity,
+                                                  "step_obstacles": task.step_obstacles.capacity}).replace(weights=weights)
+    task2 = task2.replace(obstacles=task2.obstacles.replace(rect_center=task2.obstacles.rect_center + 0.3))
+    hist = standing_history()
+    start2, _ = make_start("standing", (0.5, -0.2), 1.0)
+    r2 = planner.plan(start2, task2, jax.random.PRNGKey(7))
+    planner.plan(start, task.replace(old_ref_mask=np.ones(T, np.float32)), jax.random.PRNGKey(1))
+    assert planner.num_compilations == 1
+    assert hist.base_pos.shape == (3, 3)
+    assert np.linalg.norm(r2.best_abs.base_pos[0, :2] - np.array([0.5, -0.2])) < 0.2  # plans from the new start
+    # more obstacles than the padded capacity is a new shape: one more compilation
+    crowded = sc.__class__(**{**sc.__dict__, "rectangles": sc.rectangles * 3})
+    planner.plan(start, build_task(crowded, cfg, T), jax.random.PRNGKey(0))
+    assert planner.num_compilations == 2
+
+
+def test_cli_plan_end_to_end(tmp_path, run_cli, synthetic_dataset):
+    vae = write_untrained_vae(tmp_path / "vae.h5", "autoregressive", size="tiny")
+    out, png = tmp_path / "plan.h5", tmp_path / "plan.png"
+    args = ("plan", "--scenario", "step_crosswalk", "--vae", vae, "--horizon", "0.8", "--iterations", "4",
+            "--components", "2", "--samples", "6", "--seed", "3",
+            "--start", "dataset:traj_00001:120", "--dataset", synthetic_dataset, "--out", out, "--plot", png, "--json")
+    code, stdout, err = run_cli(*args)
+    assert code == 0, err
+    res = json.loads(stdout)
+    assert all(k in res for k in JSON_KEYS)
+    assert res["scenario"] == "Step Crosswalk" and res["horizon_s"] == 0.8 and res["iterations"] == 4
+    assert len(res["component_weights"]) == 2 and abs(sum(res["component_weights"]) - 1) < 1e-5
+    assert res["goal_error_m"] > 0 and res["compilations"] == 1
+    assert png.stat().st_size > 10_000
+
+    plan = stage.read_plan(out)
+    assert plan["best_abs"].base_pos.shape == (40, 3) and plan["best_rel"].shape == (40, 22)
+    assert plan["gmm"]["means"].shape == (2, 32) and plan["components"]["abs"].feet_pos.shape == (2, 40, 4, 3)
+    assert plan["trace"]["best_reward"].shape == (4,) and "goal_pos_end" in plan["terms"]
+    assert plan["scenario"]["name"] == "Step Crosswalk" and plan["attrs"]["vae_kind"] == "autoregressive"
+    # the dataset start state was moved to the scenario's start (0, 0) facing -x
+    np.testing.assert_allclose(plan["start"].base_pos[:2], [0.0, 0.0], atol=1e-5)
+    assert plan["start"].base_rpy[2] == pytest.approx(np.pi, abs=1e-5)
+    roles = {i["role"] for i in plan["manifest"].inputs}
+    assert roles == {"vae", "dataset"} and plan["manifest"].metrics["best_reward"] == res["best_reward"]
+
+    code, info_out, _ = run_cli("info", out, "--kind", "plan", "--json")
+    assert code == 0 and json.loads(info_out)["kind"] == "plan"
+    before = out.read_bytes()
+    code, _, err = run_cli(*args)
+    assert code == 2 and "--force" in err and out.read_bytes() == before  # nothing lost
+
+
+def test_cli_errors(tmp_path, run_cli, monkeypatch):
+    import gmmloco_cli.plan as cli
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(cli, "REPO_ROOT", tmp_path)
+    code, _, err = run_cli("plan", "--scenario", "wall_gap")
+    assert code == 3 and "artifacts/vae-ar.h5" in err and "gmmloco train-vae --model autoregressive" in err
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", "spline")
+    assert code == 3 and "artifacts/vae-spline.h5" in err
+    code, _, err = run_cli("plan", "--scenario", "nowhere")
+    assert code == 2 and "unknown scenario 'nowhere'" in err
+    vae = write_untrained_vae(tmp_path / "v.h5", "autoregressive", size="tiny")
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", vae, "--start", "sitting")
+    assert code == 2 and "dataset:NAME:STEP" in err
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", vae, "--set", "gmmvi.eta_search=golden")
+    assert code == 2 and "gmmvi.eta_search" in err
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", tmp_path / "none.h5")
+    assert code == 3 and "does not exist" in err
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", vae, "--start", "dataset:traj_00001:5",
+                           "--dataset", tmp_path / "no.h5")
+    assert code == 2 and "not found" in err
+    code, out, _ = run_cli("plan", "--list-scenarios", "--json")
+    assert code == 0 and len(json.loads(out)["scenarios"]) >= 7
+
+
+def test_cli_eval_on_one_compiled_planner(tmp_path, run_cli):
+    vae = write_untrained_vae(tmp_path / "spline.h5", "spline", size="tiny")
+    png, summary = tmp_path / "eval.png", tmp_path / "eval.json"
+    code, out, err = run_cli("plan", "--scenario", "wall_gap", "--vae", vae, "--horizon", "0.5", "--iterations", "3",
+                             "--components", "2", "--samples", "4", "--eval", "2",
+                             "--eval-goals", "1", "--eval-seeds", "2", "--dataset", tmp_path / "none.h5",
+                             "--plot", png, "--out", summary, "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["runs"] == 4 and res["compilations"] == 1 and res["start_source"] == "standing"
+    for k in ("common_reward", "start_mismatch", "obstacle_violation_steps", "iterations_per_second"):
+        assert res[k]["mean"] is not None
+    doc = json.loads(summary.read_text())
+    starts = {tuple(r["start_xy"]) for r in doc["runs"]}
+    assert len(doc["runs"]) == 4 and len(starts) == 2  # two sampled start positions, two seeds each
+    assert png.stat().st_size > 10_000
