@@ -57,7 +57,7 @@ def gen_dataset(
         )
     result = {k: summary[k] for k in (
         "out", "trajectories", "kept", "filtered", "filter_rate", "realtime_factor", "cpu_realtime_factor",
-        "vel_rmse", "yaw_rate_rmse", "height_rmse", "slip_speed", "seconds",
+        "vel_rmse", "yaw_rate_rmse", "height_rmse", "slip_speed", "sole_slip_speed", "seconds",
     )}
     result["filtered_trajectories"] = summary["filtered_trajectories"]
     emit(result, as_json=as_json, title=f"dataset {out}")

@@ -37,7 +37,7 @@ def default_config() -> dict[str, Any]:
         "sim": {"time_step": 0.001, "control_rate": 500.0},
         "record": {"fps": 50, "contact_threshold": 5.0},  # N of normal force for "in contact"
         "fall": {"min_height": 0.15, "max_tilt": 0.7},  # m, rad; body-ground contact also counts
-        "storage": {"decimals": 4},  # values kept to 1e-4 (0.1 mm, 0.1 mrad, ...); see store.py
+        "storage": {"position": 4, "velocity": 3, "joint_velocity": 2, "torque": 1, "quaternion": 5},  # see store.py
         "commands": _asdict(CommandParams()),
         "controller": controller,
         "gait": _asdict(GaitParams()),

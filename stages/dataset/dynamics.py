@@ -104,3 +104,20 @@ class RobotDynamics:
             R=d.xmat[self.base_body].reshape(3, 3).copy(),
             com=d.subtree_com[self.base_body].copy(),
         )
+
+    def sole_velocities(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """World velocity [4, 3] (m/s) of the lowest point of each foot sphere, as a point of its calf.
+
+        For a foot in contact this is the sliding velocity at the ground; the sphere centre additionally
+        moves by rolling (radius x angular velocity), which foot-centre positions include."""
+        mj, m, d = self._mj, self.model, self.data
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        out = np.zeros((4, 3))
+        for i, (g, b) in enumerate(zip(self.foot_geoms, self.calf_bodies, strict=True)):
+            point = d.geom_xpos[g] - np.array([0.0, 0.0, C.FOOT_RADIUS])
+            mj.mj_jac(m, d, self._jac, None, point, b)
+            out[i] = self._jac @ qvel
+        return out

@@ -181,7 +181,7 @@ def run(
     summary["seconds"] = time.perf_counter() - t_start
     manifest = artifact.make_manifest("dataset", config=cfg, seed=int(cfg["seed"]), metrics=summary, command=command)
     write_dataset(out, manifest, results, valid_every=int(cfg["valid_every"]),
-                  decimals=int(cfg["storage"]["decimals"]), force=True)
+                  decimals=cfg["storage"], force=True)
     store.remove()
     summary["out"] = str(out)
     return summary
@@ -195,6 +195,10 @@ def summary_of(results: list[TrajectoryResult], cfg: dict[str, Any]) -> dict[str
     wall = sum(r.wall_time for r in timed)
     cpu = sum(r.cpu_time for r in timed)
     quality = summarise([trajectory_sums(r.arrays, fps) for r in kept])
+    sole_n = sum(r.stats.get("sole_slip_n", 0) for r in kept)
+    quality["sole_slip_speed"] = (
+        sum(r.stats.get("sole_slip_sum", 0.0) for r in kept) / sole_n if sole_n else float("nan")
+    )
     return {
         "trajectories": len(results),
         "kept": len(kept),

@@ -10,7 +10,11 @@ each over the *settled* samples only: those whose command has been constant for 
 (default 0.5 s), which excludes the 1.3 s interpolation ramps and the transient after them. Instantaneous
 (unfiltered) 50 Hz values are used, so the trot's own within-stride oscillation counts as error.
 
-- slip speed: mean horizontal speed (m/s) of feet that are in contact at two consecutive samples.
+- slip speed: mean horizontal speed (m/s) of the foot-sphere centres (the recorded ``feet_pos``) while
+  in contact at two consecutive samples. It includes rolling: a sphere rolling on the ground moves its
+  centre by radius x angular velocity, about 0.02 m/s in this trot, without any sliding;
+- sole slip speed (computed during simulation, see :mod:`stages.dataset.rollout`): mean horizontal speed
+  of the lowest point of each foot sphere while in contact, i.e. the actual sliding at the ground.
 """
 
 from __future__ import annotations

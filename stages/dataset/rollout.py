@@ -107,7 +107,7 @@ def simulate_trajectory(
     ctl.reset(0.0)
     n_warm = int(round(warmup / control_dt))
     n_rec = int(round(duration * fps))
-    rec = {k: [] for k in ("time", "qpos", "qvel", "tau", "forces", "command")}
+    rec = {k: [] for k in ("time", "qpos", "qvel", "tau", "forces", "command", "sole_vel")}
     tau = np.zeros(12)
     mpc_bad = 0
     for i in range(n_warm + n_rec * steps_per_sample):
@@ -124,6 +124,7 @@ def simulate_trajectory(
             rec["tau"].append(tau)
             rec["forces"].append(sim.foot_forces())
             rec["command"].append(cmd)
+            rec["sole_vel"].append(ctl.dyn.sole_velocities(s.qpos, s.qvel))
         if i % steps_per_sample == 0:
             reason = _fall_reason(cfg, s.qpos, sim)
             if reason:
@@ -132,8 +133,10 @@ def simulate_trajectory(
         sim.step(tau, control_dt)
     arrays = _arrays(rec, cfg)
     sim_time = (n_warm + n_rec * steps_per_sample) * control_dt
+    sole = np.linalg.norm(np.asarray(rec["sole_vel"])[..., :2], axis=-1)[arrays["contact"]]
+    stats = {"mpc_not_solved_ticks": mpc_bad, "sole_slip_sum": float(sole.sum()), "sole_slip_n": int(sole.size)}
     return TrajectoryResult(index, seed, False, "", arrays, sim_time, time.perf_counter() - wall0,
-                            time.process_time() - cpu0, {"mpc_not_solved_ticks": mpc_bad})
+                            time.process_time() - cpu0, stats)
 
 
 def _arrays(rec: dict[str, list], cfg: dict[str, Any]) -> dict[str, np.ndarray]:

@@ -9,9 +9,10 @@ When all trajectories are done the dataset artifact is written atomically (``sta
 and the parts folder is removed.
 
 Storage in the artifact (layout in :mod:`stages.dataset.layout`): float fields as float32 with HDF5's
-scale-offset filter keeping ``decimals`` (default 4) decimal digits, i.e. values are quantised to 1e-4
-(0.1 mm, 0.1 mrad, 0.1 mm/s, 1e-4 N m; max error 5e-5), then shuffle + gzip; ``base_quat`` keeps
-6 decimals (so it stays unit to 1e-6); ``time`` float64; ``contact`` bool, gzip. The float datasets get
+scale-offset filter keeping a number of decimal digits per field class (config ``storage``; defaults:
+positions, angles and commands 4 digits = 0.1 mm / 0.1 mrad; base velocities 3 = 1 mm/s / 1 mrad/s;
+joint velocities 2 = 0.01 rad/s; torques 1 = 0.1 N m; quaternions 5), i.e. values are rounded to that quantum (max error half a quantum), then
+shuffle + gzip; ``time`` float64 and ``contact`` bool, gzip, both exact. HDF5 1.10 file format. The float datasets get
 fill value NaN: with HDF5's default fill value 0, the scale-offset filter decodes values within one
 quantum of 0 as exactly 0 (errors up to 1e-4, and re-encoding decoded data is not idempotent); with a
 fill value that never occurs the error is at most half a quantum and rewriting is exact.
@@ -19,22 +20,22 @@ fill value that never occurs the error is at most half a quantum and rewriting i
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 
 from stages import artifact
 from stages.dataset.layout import FIELDS, FPS, traj_name, validate_trajectory
 from stages.dataset.rollout import TrajectoryResult
 from stages.errors import ArtifactError, UsageError
-
-QUAT_DECIMALS = 6
-
 
 def parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
@@ -137,12 +138,33 @@ def load_existing(out: Path, fingerprint: str) -> dict[int, TrajectoryResult]:
             a = ds.attrs(name)
             done[int(a["index"])] = TrajectoryResult(
                 int(a["index"]), int(a["seed"]), False, "", ds.load(name), float(a.get("sim_time", 0.0)),
-                float(a.get("wall_time", 0.0)), float(a.get("cpu_time", 0.0)), {},
+                float(a.get("wall_time", 0.0)), float(a.get("cpu_time", 0.0)),
+                {k: a[k].item() for k in ("sole_slip_sum", "sole_slip_n") if k in a},
             )
         for item in ds.manifest.metrics.get("filtered_trajectories", []):
             done[int(item["index"])] = TrajectoryResult(int(item["index"]), int(item["seed"]), True, item["reason"],
                                                         None, 0.0, 0.0, 0.0, {})
     return done
+
+
+#: Decimal digits kept per field (see the module docstring); ``time`` and ``contact`` are stored exactly.
+FIELD_CLASS = {
+    "base_pos": "position", "base_rpy": "position", "feet_pos": "position", "joint_pos": "position",
+    "command": "position", "base_linvel": "velocity", "base_angvel": "velocity", "joint_vel": "joint_velocity",
+    "joint_torque": "torque", "base_quat": "quaternion",
+}
+
+
+@contextlib.contextmanager
+def _create_compact(out: Path, manifest: artifact.Manifest, force: bool) -> Iterator[h5py.File]:
+    """Like :func:`stages.artifact.create` (atomic, same manifest attributes) but with the HDF5 1.10 file
+    format, whose single-chunk datasets need no chunk B-tree: about 40 KB less per trajectory."""
+    with artifact.atomic_path(out, force=force) as tmp:
+        with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
+            yield h5
+            h5.attrs["kind"] = manifest.kind
+            h5.attrs["schema_version"] = manifest.schema_version
+            h5.attrs[artifact.MANIFEST_ATTR] = manifest.to_json()
 
 
 def write_dataset(
@@ -151,19 +173,20 @@ def write_dataset(
     results: list[TrajectoryResult],
     *,
     valid_every: int,
-    decimals: int,
+    decimals: dict[str, int],
     force: bool,
 ) -> None:
-    """Write the kept trajectories of ``results`` (sorted by index) as a dataset artifact, atomically."""
+    """Write the kept trajectories of ``results`` (sorted by index) as a dataset artifact, atomically.
+    ``decimals`` maps a field class of :data:`FIELD_CLASS` to its number of decimal digits."""
     kept = sorted((r for r in results if not r.fell), key=lambda r: r.index)
     names = [traj_name(r.index) for r in kept]
     valid = [n for n, r in zip(names, kept, strict=True) if valid_every > 0 and r.index % valid_every == valid_every - 1]
     if not valid and valid_every > 0 and len(names) >= 2:  # small datasets: keep one for validation
         valid = names[-1:]
     train = [n for n in names if n not in set(valid)]
-    with artifact.create(out, manifest, force=force) as w:
-        w.h5.attrs["fps"] = FPS
-        data = w.h5.create_group("data")
+    with _create_compact(out, manifest, force) as h5:
+        h5.attrs["fps"] = FPS
+        data = h5.create_group("data")
         for name, r in zip(names, kept, strict=True):
             validate_trajectory(r.arrays, name)
             g = data.create_group(name)
@@ -174,15 +197,18 @@ def write_dataset(
                 elif field == "time":
                     g.create_dataset(field, data=a.astype(np.float64), compression="gzip", chunks=a.shape)
                 else:
-                    digits = max(decimals, QUAT_DECIMALS) if field == "base_quat" else decimals
-                    g.create_dataset(field, data=a.astype(np.float32), scaleoffset=digits, shuffle=True,
-                                     compression="gzip", compression_opts=6, chunks=a.shape, fillvalue=np.nan)
+                    g.create_dataset(field, data=a.astype(np.float32), scaleoffset=int(decimals[FIELD_CLASS[field]]),
+                                     shuffle=True, compression="gzip", compression_opts=6, chunks=a.shape,
+                                     fillvalue=np.nan)
             g.attrs["seed"] = r.seed
             g.attrs["fell"] = False
             g.attrs["index"] = r.index
             g.attrs["sim_time"] = r.sim_time  # s simulated, warm-up included
             g.attrs["wall_time"] = r.wall_time  # s of the worker that simulated it
             g.attrs["cpu_time"] = r.cpu_time  # s of that worker's process CPU time
-        mask = w.h5.create_group("mask")
+            for key in ("sole_slip_sum", "sole_slip_n"):  # sliding speed sums at the feet soles (quality)
+                if key in r.stats:
+                    g.attrs[key] = r.stats[key]
+        mask = h5.create_group("mask")
         mask.create_dataset("train", data=np.array(train, dtype="S"))
         mask.create_dataset("valid", data=np.array(valid, dtype="S"))
