@@ -1,0 +1,232 @@
+"""Track references with a trained policy in CPU MuJoCo (sim-to-sim), at the policy's 50 Hz.
+
+The observation is built by the same JAX functions as in the MJX env (:mod:`stages.policy.obs`), run
+through ``jax.jit`` on the MuJoCo state. Typical use (and what ``execute`` needs for MPC)::
+
+    runner = Runner(load_policy("artifacts/policy.h5"))        # menagerie scene.xml, torque motors
+    runner.reset(reference)                                    # robot at reference step 0
+    while not (info := runner.step()).done: ...                # one 50 Hz step per call
+    runner.set_reference(new_reference, start_index=k)         # swap plans mid-run; robot state kept
+
+Physics: ``model="scene"`` (default) is menagerie ``go2.xml`` with torque motors, its own contact and
+solver settings and joint friction 0.2; the runner closes the PD loop (kp, kd of the policy config) at
+every physics step of ``sim_dt``, clipping to the torque limits. ``model="scene_mjx"`` runs the training
+model itself (position servos). Any ``mujoco.MjModel`` of the Go2 (for example with obstacles added with
+MjSpec) can be passed as ``mj_model``; its actuators must be the Go2's (motors or servos).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from stages.policy.model import body_id, is_position_actuated, runner_model
+from stages.policy.reference import Reference, as_bank
+from stages.robot import constants as C
+from stages.robot.rotations import quat_to_rpy
+
+#: references are padded to a multiple of this many steps so new plans of similar length reuse the
+#: compiled observation function
+PAD_STEPS = 256
+
+
+@dataclasses.dataclass
+class StepInfo:
+    """One control step: ref_t (reference step the robot is compared with), time (s), robot base_pos [3],
+    base_quat [4], base_rpy [3], feet_pos [4,3], contact [4], action [12], push_force [3] N, errors
+    (base_xy m, base_z m, base_angle rad, feet m in the base frame, contact_match), fell, ref_end, done."""
+
+    ref_t: int
+    time: float
+    base_pos: np.ndarray
+    base_quat: np.ndarray
+    base_rpy: np.ndarray
+    feet_pos: np.ndarray
+    contact: np.ndarray
+    action: np.ndarray
+    push_force: np.ndarray
+    errors: dict[str, float]
+    fell: bool
+    ref_end: bool
+
+    @property
+    def done(self) -> bool:
+        return self.fell or self.ref_end
+
+
+def _pad_bank(ref: Reference) -> Any:
+    import jax
+    import jax.numpy as jnp
+
+    bank = as_bank(ref)
+    T = bank.base_pos.shape[1]
+    Tp = int(np.ceil(T / PAD_STEPS) * PAD_STEPS)
+
+    def pad(x: np.ndarray) -> Any:
+        x = np.asarray(x)
+        if x.ndim < 2 or Tp == T:
+            return jnp.asarray(x)
+        tail = np.repeat(x[:, -1:], Tp - T, axis=1)
+        return jnp.asarray(np.concatenate([x, tail], axis=1), jnp.float32)
+
+    return jax.tree.map(pad, bank)
+
+
+def _observe(bank: Any, t: Any, qpos: Any, qvel: Any, torque: Any, prev_feet: Any, prev_linvel_body: Any,
+             last_action: Any, *, dt: float, contact_height: float, lookahead: int, xy_err_clip: float) -> tuple:
+    """(policy obs [D], RobotState, errors) from the MuJoCo state; shared maths with the MJX env."""
+    import jax.numpy as jnp
+
+    from stages.policy import rewards
+    from stages.policy.obs import policy_obs, robot_state
+    from stages.policy.reference import step_at, window
+
+    robot = robot_state(qpos, qvel, torque, prev_feet, prev_linvel_body, dt=dt, contact_height=contact_height)
+    win = window(bank, 0, t, lookahead)
+    obs = policy_obs(robot, win, last_action, jnp.zeros(12), jnp.zeros(30), xy_err_clip)
+    return obs, robot, rewards.tracking_errors(robot, step_at(bank, 0, t))
+
+
+class Runner:
+    """See the module docstring. ``pushes``: apply the training pushes (Table A.7) from a numpy
+    Generator seeded with ``seed``."""
+
+    def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0):
+        import jax
+        import mujoco
+
+        self.policy = policy
+        self.cfg = policy.config["env"]
+        self.model = mj_model if mj_model is not None else runner_model(model, self.cfg)
+        self.model.opt.timestep = float(self.cfg["sim_dt"])
+        self.data = mujoco.MjData(self.model)
+        self._position = is_position_actuated(self.model)
+        self._n_sub = int(round(self.cfg["ctrl_dt"] / self.cfg["sim_dt"]))
+        self._dt = float(self.cfg["ctrl_dt"])
+        self._base = body_id(self.model, C.BASE_BODY)
+        self._kp, self._kd = float(self.cfg["kp"]), float(self.cfg["kd"])
+        self._pushes = pushes
+        self._rng = np.random.default_rng(seed)
+        self._observe = jax.jit(partial(_observe, dt=self._dt, contact_height=float(self.cfg["contact_height"]),
+                                        lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"])))
+        self._mj = mujoco
+        self.bank = None
+        self.reference: Reference | None = None
+        self.ref_t = 0
+        self.steps = 0
+
+    # --- state -------------------------------------------------------------------------------------
+
+    def reset(self, reference: Reference, start_index: int = 0, qpos: np.ndarray | None = None,
+              qvel: np.ndarray | None = None) -> StepInfo:
+        """Put the robot at reference step ``start_index`` (or at ``qpos``/``qvel``) and follow ``reference``."""
+        mj = self._mj
+        mj.mj_resetData(self.model, self.data)
+        k = int(np.clip(start_index, 0, int(reference.length) - 1))
+        if qpos is None:
+            qpos = np.concatenate([reference.base_pos[k], reference.base_quat[k], reference.joint_pos[k]])
+            qvel = np.concatenate([reference.base_linvel[k], reference.base_angvel[k], reference.joint_vel[k]])
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = np.zeros(C.NV) if qvel is None else qvel
+        mj.mj_forward(self.model, self.data)
+        self.set_reference(reference, k)
+        self.steps = 0
+        self._last_action = np.zeros(12, dtype=np.float32)
+        self._targets = np.asarray(self.data.qpos[7:19]).copy()
+        from stages.robot.kinematics import feet_world_from_qpos
+
+        self._prev_feet = feet_world_from_qpos(np.asarray(self.data.qpos))
+        R = self._rot()
+        self._prev_linvel_body = R.T @ self.data.qvel[0:3]
+        self._push_reset()
+        return self._info(*self._obs(), np.zeros(12), np.zeros(3))
+
+    def set_reference(self, reference: Reference, start_index: int = 0) -> None:
+        """Follow ``reference`` from its step ``start_index`` on; the robot state is kept (MPC replans)."""
+        self.reference = reference
+        self.bank = _pad_bank(reference)
+        self.ref_t = int(np.clip(start_index, 0, int(reference.length) - 1))
+
+    def _rot(self) -> np.ndarray:
+        from stages.robot.rotations import quat_to_matrix
+
+        return quat_to_matrix(np.asarray(self.data.qpos[3:7]))
+
+    def _obs(self) -> tuple:
+        out = self._observe(self.bank, self.ref_t, np.asarray(self.data.qpos, np.float32), np.asarray(self.data.qvel, np.float32),
+                            np.asarray(self.data.qfrc_actuator[6:], np.float32), np.asarray(self._prev_feet, np.float32),
+                            np.asarray(self._prev_linvel_body, np.float32), self._last_action)
+        return out
+
+    # --- pushes (Table A.7), numpy twin of the env's ------------------------------------------------
+
+    def _push_reset(self) -> None:
+        p = self.cfg["push"]
+        self._push_t = 0
+        self._push_wait = max(int(round(self._rng.uniform(*p["wait"]) / self._dt)), 1)
+        self._push_len = max(int(round(self._rng.uniform(*p["duration"]) / self._dt)), 1)
+        self._push_vmax = self._rng.uniform(*p["velocity"]) if self._pushes else 0.0
+        self._push_dir = self._new_dir()
+
+    def _new_dir(self) -> np.ndarray:
+        a = self._rng.uniform(0.0, 2 * np.pi)
+        return np.array([np.cos(a), np.sin(a)])
+
+    def _push_force(self) -> np.ndarray:
+        k = self._push_t - self._push_wait
+        if not (0 <= k < self._push_len) or self._push_vmax == 0.0:
+            return np.zeros(3)
+        fmax = 0.5 * self.model.body_mass[self._base] * self._push_vmax / (self._push_len * self._dt)
+        mag = fmax * np.sin(np.pi * (k + 0.5) / self._push_len)
+        return np.array([*(self._push_dir * mag), 0.0])
+
+    # --- stepping -----------------------------------------------------------------------------------
+
+    def step(self) -> StepInfo:
+        """Observe, act, simulate one control step, advance the reference by one step."""
+        if self.bank is None:
+            raise RuntimeError("call reset(reference) before step()")
+        obs, _, _ = self._obs()
+        action = self.policy.act(obs)
+        targets = np.clip(C.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, C.JOINT_LOWER, C.JOINT_UPPER)
+        force = self._push_force()
+        self.data.xfrc_applied[self._base, :3] = force
+        self._prev_feet = np.asarray(self._robot_feet())
+        self._prev_linvel_body = self._rot().T @ self.data.qvel[0:3]
+        act = C.ACTUATOR_TO_JOINT
+        for _ in range(self._n_sub):
+            if self._position:
+                self.data.ctrl[:] = targets[act]
+            else:
+                q, qd = self.data.qpos[7:19], self.data.qvel[6:18]
+                tau = np.clip(self._kp * (targets - q) - self._kd * qd, -C.TORQUE_LIMITS, C.TORQUE_LIMITS)
+                self.data.ctrl[:] = tau[act]
+            self._mj.mj_step(self.model, self.data)
+        self._last_action = np.asarray(action, dtype=np.float32)
+        self.steps += 1
+        self.ref_t = min(self.ref_t + 1, int(self.reference.length) - 1)
+        self._push_t += 1
+        if self._push_t >= self._push_wait + self._push_len:
+            self._push_t, self._push_dir = 0, self._new_dir()
+        _, robot, errors = self._obs()
+        return self._info(None, robot, errors, action, force)
+
+    def _robot_feet(self) -> np.ndarray:
+        from stages.robot.kinematics import feet_world_from_qpos
+
+        return feet_world_from_qpos(np.asarray(self.data.qpos))
+
+    def _info(self, _obs: Any, robot: Any, errors: dict, action: np.ndarray, force: np.ndarray) -> StepInfo:
+        qpos = np.asarray(self.data.qpos)
+        R = self._rot()
+        finite = bool(np.all(np.isfinite(qpos)))
+        fell = (not finite) or qpos[2] < self.cfg["termination_height"] or R[2, 2] < 0.0
+        return StepInfo(
+            ref_t=self.ref_t, time=self.steps * self._dt, base_pos=qpos[0:3].copy(), base_quat=qpos[3:7].copy(),
+            base_rpy=quat_to_rpy(qpos[3:7]), feet_pos=np.asarray(robot.feet_pos), contact=np.asarray(robot.contact),
+            action=np.asarray(action), push_force=np.asarray(force), errors={k: float(v) for k, v in errors.items()},
+            fell=bool(fell), ref_end=self.ref_t >= int(self.reference.length) - 1,
+        )
