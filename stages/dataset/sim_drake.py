@@ -51,15 +51,9 @@ class DrakeSim:
         )
         plant, scene_graph = AddMultibodyPlant(config, builder)
         (robot,) = Parser(plant).AddModels(str(go2_urdf_path()))
-        drake_log = logging.getLogger("drake")
-        level = drake_log.level
-        drake_log.setLevel(logging.ERROR)  # "half spaces are not supported for deformable contact": irrelevant
-        try:
-            self.ground_id = plant.RegisterCollisionGeometry(
-                plant.world_body(), RigidTransform(), HalfSpace(), "ground", CoulombFriction(FRICTION, FRICTION)
-            )
-        finally:
-            drake_log.setLevel(level)
+        self.ground_id = plant.RegisterCollisionGeometry(
+            plant.world_body(), RigidTransform(), HalfSpace(), "ground", CoulombFriction(FRICTION, FRICTION)
+        )
         plant.Finalize()
         robot_geoms = []
         for b in plant.GetBodyIndices(robot):
@@ -69,7 +63,13 @@ class DrakeSim:
         )
         self.plant, self.scene_graph = plant, scene_graph
         self.diagram = builder.Build()
-        self.simulator = Simulator(self.diagram)
+        drake_log = logging.getLogger("drake")
+        level = drake_log.level
+        drake_log.setLevel(logging.ERROR)  # "half spaces are not supported for deformable contact": irrelevant
+        try:
+            self.simulator = Simulator(self.diagram)  # (the warning comes with the first context)
+        finally:
+            drake_log.setLevel(level)
         self.context = self.simulator.get_mutable_context()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
         self.base = plant.GetBodyByName(C.BASE_BODY)
