@@ -5,6 +5,11 @@ A trajectory is a pure function of (config, seed, index): the numpy Generator is
 ``SeedSequence([seed, index])``, and the controller (including the QP solvers' warm starts) and the
 simulator state are created fresh for each trajectory.
 
+Filtering ("abrupt falls", thesis 3.1): a trajectory is dropped as soon as, at any 50 Hz sample (warm-up
+included), the base height is below ``fall.min_height`` (0.15 m), roll or pitch exceeds ``fall.max_tilt``
+(0.7 rad), or any robot geometry other than the four foot spheres touches the ground; the reason is kept
+in the manifest (``filtered_trajectories``).
+
 Timeline: ``warmup`` s are simulated first and not recorded: 0.5 s trotting in place, then a linear ramp
 (``interp_ticks`` command ticks) from rest to the trajectory's first command. Recording then runs for
 ``duration`` s, sampling the state at exactly 50 Hz (times 0, 0.02, ...); the torques stored for a sample

@@ -37,6 +37,7 @@ from stages.dataset.layout import FIELDS, FPS, traj_name, validate_trajectory
 from stages.dataset.rollout import TrajectoryResult
 from stages.errors import ArtifactError, UsageError
 
+
 def parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
