@@ -162,6 +162,8 @@ def run(
     done = {i: r for i, r in done.items() if i < n}
     todo = [i for i in range(n) if i not in done]
     store.begin(fp, cfg)
+    # provenance (git commit, environment) as of the start: the code that simulates is the code loaded now
+    manifest = artifact.make_manifest("dataset", config=cfg, seed=int(cfg["seed"]), command=command)
     for r in done.values():  # keep what an existing output contributed, in case this run is interrupted
         if not (store.dir / f"traj_{r.index:05d}.npz").exists():
             store.save(r)
@@ -179,7 +181,7 @@ def run(
     summary = summary_of(results, cfg)
     summary["config_fingerprint"] = fp
     summary["seconds"] = time.perf_counter() - t_start
-    manifest = artifact.make_manifest("dataset", config=cfg, seed=int(cfg["seed"]), metrics=summary, command=command)
+    manifest.metrics.update(summary)
     write_dataset(out, manifest, results, valid_every=int(cfg["valid_every"]),
                   decimals=cfg["storage"], force=True)
     store.remove()
