@@ -166,3 +166,18 @@ def test_ray_tasks_on_a_local_instance(run_cli, tmp_path):
     assert code == 0, err
     assert json.loads(stdout)["kept"] == 2
     _same(_arrays(local), _arrays(ray_out))
+
+
+def test_example_config_file(run_cli, tmp_path):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "datasets" / "quick-mujoco.yaml"
+    out = tmp_path / "quick.h5"
+    code, stdout, err = run_cli("gen-dataset", "--config", example, "--out", out, "-n", "1", "--duration", "1",
+                                "--workers", "1", "--json")
+    assert code == 0, err
+    with open_dataset(out) as ds:
+        cfg = ds.manifest.config
+        assert cfg["backend"] == "mujoco" and cfg["commands"]["vel_range"] == 0.25 and cfg["num_trajectories"] == 1
+        a = ds.load(ds.names()[0])
+        assert np.all(np.abs(a["command"][:, :2]) <= 0.25) and a["time"].shape == (50,)
