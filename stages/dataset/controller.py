@@ -160,7 +160,7 @@ class LocomotionController:
         vref = np.einsum("kij,j->ki", rot_z(yaw_k)[:, :2, :2], cmd[:2])
         xref = np.zeros((N, 12))
         xref[:, 2] = yaw_k
-        # the reference com xy continues from the integrated reference
+        # the reference com xy starts at the current com and follows the commanded velocity
         xref[:, 3:5] = com[:2] + np.cumsum(vref, 0) * dt
         xref[:, 5] = cmd[3] + self.dyn.com_offset[2]
         xref[:, 8] = cmd[2]
