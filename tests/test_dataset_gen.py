@@ -181,3 +181,12 @@ def test_example_config_file(run_cli, tmp_path):
         assert cfg["backend"] == "mujoco" and cfg["commands"]["vel_range"] == 0.25 and cfg["num_trajectories"] == 1
         a = ds.load(ds.names()[0])
         assert np.all(np.abs(a["command"][:, :2]) <= 0.25) and a["time"].shape == (50,)
+
+
+def test_unreachable_ray_cluster_is_a_usage_error(run_cli, tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    out = tmp_path / "ds.h5"
+    code, _, err = run_cli("gen-dataset", "--out", out, "-n", "1", "--ray-address", "auto", *QUICK)
+    assert code == 2 and "cannot connect to Ray" in err
+    assert not out.exists() and not (tmp_path / "ds.h5.parts").exists()

@@ -137,6 +137,8 @@ def run(
     if out.exists() and not force and not resume:
         artifact.check_output(out, force=False)  # raises OutputExistsError (exit 2)
     artifact.check_output(out, force=True)  # directory / permission problems
+    if store.exists() and not store.indices() and not resume:
+        store.remove()  # a run that stopped before finishing any trajectory left nothing worth keeping
     if store.exists() and not resume and not force:
         raise UsageError(
             f"{store.dir} holds an unfinished run; pass --resume to continue it or --force to start over"
@@ -170,13 +172,17 @@ def run(
     falls = sum(r.fell for r in done.values())
     if progress:
         progress(len(done), n, f"falls {falls}")
-    for r in simulate(cfg, todo, workers=int(cfg["workers"]), ray_address=str(cfg["ray_address"])):
-        store.save(r)
-        done[r.index] = r
-        falls += r.fell
-        if progress:
-            rtf = r.sim_time / r.wall_time if r.wall_time > 0 else float("nan")
-            progress(len(done), n, f"falls {falls}, last RTF {rtf:.2f}")
+    try:
+        for r in simulate(cfg, todo, workers=int(cfg["workers"]), ray_address=str(cfg["ray_address"])):
+            store.save(r)
+            done[r.index] = r
+            falls += r.fell
+            if progress:
+                rtf = r.sim_time / r.wall_time if r.wall_time > 0 else float("nan")
+                progress(len(done), n, f"falls {falls}, last RTF {rtf:.2f}")
+    finally:
+        if not store.indices():
+            store.remove()
     results = [done[i] for i in range(n)]
     summary = summary_of(results, cfg)
     summary["config_fingerprint"] = fp
