@@ -93,6 +93,7 @@ def plan(
     plot: Path | None = typer.Option(None, "--plot", help="Write a top-view PNG (Fig. 20 style; Fig. 19 style with --eval)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     list_scenarios: bool = typer.Option(False, "--list-scenarios", help="List the built-in scenarios and exit."),
+    replot: Path | None = typer.Option(None, "--replot", help="Draw --plot PNG from an existing plan artifact instead of planning."),
     eval_starts: int | None = typer.Option(None, "--eval", help="Evaluate like thesis 4.3: N start states x goals x seeds."),
     eval_goals: int = typer.Option(2, "--eval-goals", help="Goals sampled per start state (--eval)."),
     eval_seeds: int = typer.Option(2, "--eval-seeds", help="GMM seeds per configuration (--eval)."),
@@ -102,6 +103,9 @@ def plan(
 
     if list_scenarios:
         _list(as_json)
+        return
+    if replot is not None:
+        _replot(replot, plot, force, as_json)
         return
     if scenario is None:
         raise UsageError("--scenario is required (a built-in id such as wall_gap, or a file); see --list-scenarios")
@@ -161,6 +165,29 @@ def plan(
                   f"{cfg['iterations']} it, best reward {result.metrics['best_reward']:.4g}", force=force)
         extra["plot"] = str(plot)
     emit(stage.json_result(result, vae_label, extra), as_json=as_json, title=f"plan {sc.name}")
+
+
+def _replot(path: Path, plot: Path | None, force: bool, as_json: bool) -> None:
+    import numpy as np
+
+    from stages.errors import UsageError
+    from stages.plan.plot import plot_plan
+    from stages.plan.scenario import parse_scenario
+    from stages.plan.stage import read_plan
+
+    if plot is None:
+        raise UsageError("--replot needs --plot PNG (the file to draw)")
+    from stages.artifact import check_output
+
+    check_output(plot, force)
+    p = read_plan(path)
+    sc = parse_scenario(p["scenario"], f"{path}:scenario")
+    m = p["manifest"].metrics
+    weights = np.exp(p["gmm"]["log_weights"])
+    plot_plan(plot, sc, p["best_abs"], p["samples"], p["components"]["abs"], weights, p["start"].base_pos[:2],
+              title=f"{sc.name} - {p['attrs'].get('vae_kind', '')}, {m.get('horizon_s')} s, {m.get('iterations')} it, "
+              f"best reward {m.get('best_reward', float('nan')):.4g}", force=force)
+    emit({"plan": str(path), "plot": str(plot), "scenario": sc.name}, as_json=as_json, title="plan --replot")
 
 
 def _evaluate(cfg, model, sc, n, goals, seeds, dataset, out, plot, force, as_json, vae_label, vae_path) -> None:

@@ -96,6 +96,9 @@ def test_cli_plan_end_to_end(tmp_path, run_cli, synthetic_dataset):
     roles = {i["role"] for i in plan["manifest"].inputs}
     assert roles == {"vae", "dataset"} and plan["manifest"].metrics["best_reward"] == res["best_reward"]
 
+    code, _, err = run_cli("plan", "--replot", out, "--plot", tmp_path / "again.png")
+    assert code == 0, err
+    assert (tmp_path / "again.png").stat().st_size > 10_000
     code, info_out, _ = run_cli("info", out, "--kind", "plan", "--json")
     assert code == 0 and json.loads(info_out)["kind"] == "plan"
     before = out.read_bytes()
@@ -144,3 +147,18 @@ def test_cli_eval_on_one_compiled_planner(tmp_path, run_cli):
     starts = {tuple(r["start_xy"]) for r in doc["runs"]}
     assert len(doc["runs"]) == 4 and len(starts) == 2  # two sampled start positions, two seeds each
     assert png.stat().st_size > 10_000
+
+
+def test_mpc_reference_alignment():
+    from stages.plan.planner import align_old_reference, delay_mask
+    from stages.robot.representation import AbsTrajectory
+
+    T = 6
+    old = AbsTrajectory(np.arange(8, dtype=float)[:, None] * np.ones((1, 3)), np.zeros((8, 3)), np.zeros((8, 4, 3)),
+                        np.ones((8, 4)))
+    ref, valid = align_old_reference(old, 3, T)
+    np.testing.assert_array_equal(ref.base_pos[:, 0], [3, 4, 5, 6, 7, 7])
+    np.testing.assert_array_equal(valid, [1, 1, 1, 1, 1, 0])
+    np.testing.assert_array_equal(delay_mask(T, 4, valid), [0, 0, 0, 1, 0, 0])
+    np.testing.assert_array_equal(delay_mask(T, 0), [1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(delay_mask(T, 9, valid), [0, 0, 0, 0, 0, 0])

@@ -90,7 +90,7 @@ def test_bad_values_in_sections_checked_by_the_config(tmp_path):
     with pytest.raises(UsageError, match="scenario a.yaml: config key 'components' must be an integer"):
         resolve_config(sc, "autoregressive")
     sc = S.parse_scenario({"name": "x", "algorithm": {"gmmvi": {"eta_search": "golden"}}}, "b.yaml")
-    with pytest.raises(UsageError, match="gmmvi.eta_search must be one of while, unrolled, parallel"):
+    with pytest.raises(UsageError, match="gmmvi.eta_search must be one of auto, while, unrolled, parallel"):
         resolve_config(sc, "autoregressive")
 
 

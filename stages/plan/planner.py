@@ -6,9 +6,13 @@ goals, weights, obstacles or an old MPC reference -- these are runtime inputs (:
 change (e.g. a scenario with more obstacles than the padded capacity)::
 
     planner = Planner(model, PlannerSpec(horizon_steps=100, iterations=70))
-    task = build_task(scenario, config, planner.horizon_steps)
-    result, seconds = planner(start, task, jax.random.PRNGKey(0))
-    result = planner.plan(start, task.replace(goal_end=...), key)  # numpy PlanResult, no recompile
+    task = build_task(scenario, config, planner.horizon_steps)   # padded obstacle arrays, goals, weights
+    result, seconds = planner(start, task, jax.random.PRNGKey(0))   # device arrays, wall seconds
+    # MPC replan: new start, next goal, the old plan to match at the expected delay (no recompile)
+    ref, valid = align_old_reference(old_plan_abs, elapsed_steps, planner.horizon_steps)
+    task = task.replace(goal_end=np.float32(next_goal), old_ref=ref,
+                        old_ref_mask=delay_mask(planner.horizon_steps, delay_steps, valid))
+    result = planner.plan(new_start, task, key)          # numpy PlanResult; planner.last_seconds
 
 The result holds the decoded best sample of the final iteration (Algorithm 2, line 9: the samples the
 last iteration drew and scored), the best of those per component, a few samples of the final mixture
@@ -78,7 +82,8 @@ class PlanResult(NamedTuple):
 
 
 def _f32(tree: Any) -> Any:
-    return jax.tree.map(lambda a: jnp.asarray(a, jnp.float32), tree)
+    """float32 copies on the default device, transferred in one call."""
+    return jax.device_put(jax.tree.map(lambda a: np.asarray(a, np.float32), tree))
 
 
 def _crop(d: Decoded, T: int) -> Decoded:
@@ -99,6 +104,7 @@ class Planner:
         self.compile_seconds: list[float] = []
         self._compiled: dict[Any, Any] = {}
         self._jitted = jax.jit(self._impl)
+        self.decode_jit = jax.jit(self.decode)
         self.progress_sink = None  # callable(iteration, best_log_density), used if spec.progress_every > 0
 
     def _on_iteration(self, i: Any, value: Any) -> None:
@@ -148,7 +154,7 @@ class Planner:
 
     @staticmethod
     def _prepare(start: StartState, task: Task, key: Any) -> tuple:
-        return _f32(StartState(*start)), _f32(task), jnp.asarray(key, jnp.uint32)
+        return _f32(StartState(*start)), _f32(task), jax.device_put(np.asarray(key, np.uint32))
 
     @staticmethod
     def _signature(args: tuple) -> Any:
@@ -168,12 +174,12 @@ class Planner:
         return dt
 
     def __call__(self, start: StartState, task: Task, key: Any) -> tuple[PlanResult, float]:
-        """Run one optimisation (compiling first if needed). Returns (device result, run seconds)."""
-        args = self._prepare(start, task, key)
-        self.compile(*args)
-        fn = self._compiled[self._signature(args)]
+        """Run one optimisation (compiling first if needed). Returns (device result, seconds from the
+        host inputs to the result on the device, compilation excluded)."""
+        self.compile(start, task, key)
         t0 = time.perf_counter()
-        out = jax.block_until_ready(fn(*args))
+        args = self._prepare(start, task, key)
+        out = jax.block_until_ready(self._compiled[self._signature(args)](*args))
         return out, time.perf_counter() - t0
 
     def plan(self, start: StartState, task: Task, key: Any) -> PlanResult:
@@ -234,3 +240,30 @@ def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: d
 
 def default_weights() -> dict[str, float]:
     return dict(DEFAULT_WEIGHTS)
+
+
+# ----------------------------------------------------------------------------------------------
+# MPC helpers (3.4.6): the old reference for the match-old-reference reward
+# ----------------------------------------------------------------------------------------------
+
+
+def align_old_reference(old_abs: AbsTrajectory, elapsed_steps: int, T: int) -> tuple[AbsTrajectory, np.ndarray]:
+    """Align an old plan with a new one that starts ``elapsed_steps`` control steps later.
+
+    old_abs: the old plan (step k = k + 1 steps after *its* start). The new plan's step k is at the old
+    plan's step elapsed_steps + k. Returns (reference [T], valid [T] 0/1); steps past the old plan's
+    end repeat its last step and are marked invalid.
+    """
+    old = [np.asarray(a, np.float32) for a in old_abs]
+    n = old[0].shape[0]
+    idx = np.clip(np.arange(T) + int(elapsed_steps), 0, n - 1)
+    valid = ((np.arange(T) + int(elapsed_steps)) < n).astype(np.float32)
+    return AbsTrajectory(*(a[idx] for a in old)), valid
+
+
+def delay_mask(T: int, delay_steps: int, valid: np.ndarray | None = None) -> np.ndarray:
+    """Compare only the step at the expected optimisation delay (the step the new plan will be
+    applied from): index max(delay - 1, 0)."""
+    m = np.zeros(T, np.float32)
+    m[min(max(int(delay_steps) - 1, 0), T - 1)] = 1.0
+    return m if valid is None else m * np.asarray(valid, np.float32)

@@ -68,23 +68,34 @@ def draw_goals(ax: Any, scenario: Any, start_xy: Any) -> None:
 
 
 def draw_plan(ax: Any, base_pos: Any, base_rpy: Any, feet_pos: Any, contact: Any, *, feet: bool = True,
-              arrows: bool = True, color: str = "black", lw: float = 2.0, alpha: float = 1.0,
-              label: str | None = None) -> None:
-    """Base path (with heading arrows every 0.25 s), feet paths and contact dots of one plan."""
+              arrows: bool = True, color: Any = "black", lw: float = 2.0, alpha: float = 1.0,
+              label: str | None = None, feet_color: Any = None) -> None:
+    """Base path (with heading arrows every 0.25 s), feet paths and contact dots of one plan.
+
+    feet_color: one colour for all four feet paths (default: a colour per foot, FL FR RL RR)."""
     xy = np.asarray(base_pos)[:, :2]
     if feet:
         fp, c = np.asarray(feet_pos), np.asarray(contact)
         for k in range(4):
-            ax.plot(fp[:, k, 0], fp[:, k, 1], color=FOOT_COLORS[k], lw=0.8, alpha=0.8 * alpha, zorder=3,
-                    label=f"{FEET[k]} foot" if label else None)
+            ax.plot(fp[:, k, 0], fp[:, k, 1], color=feet_color or FOOT_COLORS[k], lw=0.8 if feet_color is None else 0.5,
+                    alpha=(0.8 if feet_color is None else 0.35) * alpha, zorder=3,
+                    label=f"{FEET[k]} foot" if label and feet_color is None else None)
             on = c[:, k] > 0.5
-            ax.scatter(fp[on, k, 0], fp[on, k, 1], s=5, color="0.35", alpha=0.6 * alpha, zorder=3, lw=0)
-    ax.plot(xy[:, 0], xy[:, 1], color=color, lw=lw, alpha=alpha, zorder=4, label=label)
+            ax.scatter(fp[on, k, 0], fp[on, k, 1], s=5, color="0.35" if feet_color is None else feet_color,
+                       alpha=0.6 * alpha, zorder=3, lw=0)
+    ax.plot(xy[:, 0], xy[:, 1], color=color, lw=lw, alpha=alpha, zorder=4, label=label,
+            path_effects=_outline() if lw >= 1.5 else None)
     if arrows:
         yaw = np.asarray(base_rpy)[:, 2]
         idx = np.arange(0, len(xy), 12)
         ax.quiver(xy[idx, 0], xy[idx, 1], np.cos(yaw[idx]), np.sin(yaw[idx]), color="tab:blue", scale=22,
                   width=0.004, zorder=5, alpha=alpha)
+
+
+def _outline():
+    import matplotlib.patheffects as pe
+
+    return [pe.Stroke(linewidth=3.5, foreground="white"), pe.Normal()]
 
 
 def _frame(ax: Any, title: str) -> None:
@@ -120,7 +131,7 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     w = np.asarray(component_weights)
     for k in range(K):
         draw_plan(ax, components.base_pos[k], components.base_rpy[k], components.feet_pos[k], components.contact[k],
-                  feet=True, arrows=True, color=cmap(k % 10), lw=1.6, alpha=0.9, label=None)
+                  feet=True, arrows=True, color=cmap(k % 10), lw=2.0, alpha=0.9, label=None, feet_color=cmap(k % 10))
         ax.plot([], [], color=cmap(k % 10), lw=2, label=f"component {k} (w={w[k]:.2g})")
     draw_goals(ax, scenario, start_xy)
     _frame(ax, "best final sample of each component")

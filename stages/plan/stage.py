@@ -50,7 +50,7 @@ from stages.robot.representation import AbsTrajectory
 from stages.robot.rotations import rpy_to_matrix, wrap_angle
 from stages.vae.api import StartState
 
-ETA_SEARCH = ("while", "unrolled", "parallel")
+ETA_SEARCH = ("auto", "while", "unrolled", "parallel")
 
 
 def default_config() -> dict[str, Any]:
@@ -69,7 +69,7 @@ def default_config() -> dict[str, Any]:
             "kl_bound_inc": 1.15,
             "kl_bound_dec": 0.85,
             "weight_stepsize": 1.0,
-            "eta_search": "while",
+            "eta_search": "auto",
             "init_std": 2.0,
             "prior_mean": 0.0,
             "prior_scale": 1.0,
@@ -139,8 +139,19 @@ def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
     return max(1, int(round(cfg["horizon_s"] / dt)))
 
 
+def eta_search_for_backend(choice: str) -> str:
+    """"auto": the reference while-loop on CPU; on accelerators the "parallel" driver, which visits the
+    same midpoints with ~6 sequential device steps instead of ~25 loop round trips per update."""
+    if choice != "auto":
+        return choice
+    import jax
+
+    return "while" if jax.default_backend() == "cpu" else "parallel"
+
+
 def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0) -> PlannerSpec:
-    g, c = cfg["gmmvi"], cfg["collision"]
+    g, c = dict(cfg["gmmvi"]), cfg["collision"]
+    g["eta_search"] = eta_search_for_backend(g["eta_search"])
     keys = {f.name for f in dataclasses.fields(gmmvi.Config)}
     return PlannerSpec(
         horizon_steps=T,
@@ -235,7 +246,7 @@ def first_step(model: Any, planner: Planner, res: PlanResult, start: StartState)
     """The plan's reconstruction of the current step (spline) or its first step (autoregressive)."""
     import jax.numpy as jnp
 
-    d = planner.decode(jnp.asarray(res.best_z), StartState(*(jnp.asarray(a, jnp.float32) for a in start)))
+    d = planner.decode_jit(jnp.asarray(res.best_z), StartState(*(jnp.asarray(a, jnp.float32) for a in start)))
     if "start_abs" in d.aux:
         return AbsTrajectory(*(np.asarray(a) for a in d.aux["start_abs"]))
     return AbsTrajectory(*(np.asarray(a)[0] for a in res.best_abs))
