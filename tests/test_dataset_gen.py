@@ -144,6 +144,8 @@ def test_resume_determinism_and_extension(run_cli, tmp_path, monkeypatch):
     _same(ref, {k: ext[k] for k in ref})
     code, _, err = run_cli("gen-dataset", "--out", a, "-n", "5", "--resume", "--seed", "1", *QUICK)
     assert code == 2 and "different configuration" in err
+    code, _, err = run_cli("gen-dataset", "--out", a, "-n", "2", "--resume", *QUICK)  # would drop two
+    assert code == 2 and "beyond --num-trajectories" in err
     assert sha256_file(a) != before and len(_arrays(a)) == 4
 
 

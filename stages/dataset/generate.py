@@ -161,6 +161,11 @@ def run(
             for i, r in load_existing(out, fp).items():
                 done.setdefault(i, r)
     n = int(cfg["num_trajectories"])
+    if out.exists() and resume and any(i >= n for i in done):
+        raise UsageError(
+            f"--resume: {out} already holds trajectories beyond --num-trajectories {n}; pass a number at least "
+            f"{max(done) + 1} to extend it, or --force to replace it"
+        )
     done = {i: r for i, r in done.items() if i < n}
     todo = [i for i in range(n) if i not in done]
     store.begin(fp, cfg)
