@@ -1,0 +1,55 @@
+"""Per-run metrics of an executed plan: tracking errors, goals, falls, collisions, step-obstacle contacts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stages.execute.scene import SceneSpec, inside
+from stages.robot.rotations import quat_conj, quat_mul, quat_to_matrix, rpy_to_matrix, rpy_to_quat
+
+
+def tracking_errors(
+    base_pos: np.ndarray,
+    base_quat: np.ndarray,
+    feet_pos: np.ndarray,
+    ref_base_pos: np.ndarray,
+    ref_base_rpy: np.ndarray,
+    ref_feet_pos: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Per-step errors [T]: base xy (m), base angle (rad, geodesic), feet in the base frame (m, mean of 4).
+
+    Executed: base_pos [T,3], base_quat [T,4] (w,x,y,z), feet_pos [T,4,3] world. Reference likewise with rpy.
+    """
+    xy = np.linalg.norm(base_pos[:, :2] - ref_base_pos[:, :2], axis=-1)
+    q_ref = rpy_to_quat(ref_base_rpy)
+    dq = quat_mul(quat_conj(base_quat / np.linalg.norm(base_quat, axis=-1, keepdims=True)), q_ref)
+    angle = 2 * np.arctan2(np.linalg.norm(dq[:, 1:], axis=-1), np.abs(dq[:, 0]))
+    R = quat_to_matrix(base_quat)
+    R_ref = rpy_to_matrix(ref_base_rpy)
+    fb = np.einsum("tji,tfj->tfi", R, feet_pos - base_pos[:, None])
+    fb_ref = np.einsum("tji,tfj->tfi", R_ref, ref_feet_pos - ref_base_pos[:, None])
+    feet = np.linalg.norm(fb - fb_ref, axis=-1).mean(-1)
+    return {"base_pos_err_m": xy, "base_angle_err_rad": angle, "feet_err_m": feet}
+
+
+def step_obstacle_contacts(scene: SceneSpec, feet_pos: np.ndarray, contact: np.ndarray) -> int:
+    """Number of (step, foot) pairs with the foot in contact inside a step obstacle. feet_pos [T,4,3]."""
+    if not scene.step_obstacles:
+        return 0
+    xy = feet_pos[..., :2]
+    hit = np.zeros(contact.shape, bool)
+    for shape in scene.step_obstacles:
+        hit |= inside(shape, xy)
+    return int(np.sum(hit & contact.astype(bool)))
+
+
+def contact_events(per_step_counts: np.ndarray) -> int:
+    """Number of distinct collision events (runs of consecutive steps with contact)."""
+    c = np.asarray(per_step_counts) > 0
+    return int(np.sum(c[1:] & ~c[:-1]) + (1 if len(c) and c[0] else 0))
+
+
+def fell(base_pos: np.ndarray, base_quat: np.ndarray, min_height: float = 0.12) -> bool:
+    """A fall: the base below ``min_height`` or tilted more than 60 degrees at any step."""
+    up_z = quat_to_matrix(base_quat)[:, 2, 2]
+    return bool(np.any(base_pos[:, 2] < min_height) or np.any(up_z < 0.5))

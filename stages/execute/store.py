@@ -1,0 +1,74 @@
+"""The rollout artifact (kind ``rollout``), schema version 1::
+
+    /robot      time [N], qpos [N, 19], base_pos [N, 3], base_quat [N, 4], base_rpy [N, 3],
+                feet_pos [N, 4, 3], contact [N, 4]                 (what the simulated robot did)
+    /reference  base_pos [N, 3], base_rpy [N, 3], feet_pos [N, 4, 3], contact [N, 4]
+                                                                   (the reference step tracked at each step)
+    /errors     base_pos_err_m [N], base_angle_err_rad [N], feet_err_m [N], collisions [N], goal_index [N],
+                plan_index [N]
+    /replans    step [R], active_step [R], delay_steps [R], plan_seconds [R], goal_index [R], best_reward [R],
+                plan_base_pos [R, T, 3], plan_feet_pos [R, T, 4, 3], plan_contact [R, T, 4]
+    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON)
+    root attrs  scenario (JSON), mode; the manifest's metrics are the ``gmmloco execute --json`` result
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stages import artifact
+from stages.errors import ArtifactError
+from stages.execute import metrics as M
+from stages.execute.run import ExecuteOutput
+
+
+def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manifest, scenario_raw: dict, *,
+                  force: bool = False) -> Path:
+    log = out.log
+    manifest.metrics.update(out.metrics)
+    err = M.tracking_errors(log["base_pos"], log["base_quat"], log["feet_pos"], log["ref_base_pos"], log["ref_base_rpy"],
+                            log["ref_feet_pos"])
+    with artifact.create(path, manifest, force=force) as w:
+        h = w.h5
+        r = h.create_group("robot")
+        for k in ("time", "qpos", "base_pos", "base_quat", "base_rpy", "feet_pos", "contact"):
+            r.create_dataset(k, data=np.asarray(log[k], np.float32 if k != "time" else np.float64), compression="gzip")
+        ref = h.create_group("reference")
+        for k in ("base_pos", "base_rpy", "feet_pos", "contact"):
+            ref.create_dataset(k, data=np.asarray(log[f"ref_{k}"], np.float32), compression="gzip")
+        e = h.create_group("errors")
+        for k, v in err.items():
+            e.create_dataset(k, data=np.asarray(v, np.float32))
+        for k in ("collisions", "goal_index", "plan_index"):
+            e.create_dataset(k, data=np.asarray(log[k], np.int32))
+        rp = h.create_group("replans")
+        reps = out.replans
+        for f in ("step", "active_step", "delay_steps"):
+            rp.create_dataset(f, data=np.asarray([getattr(x, f) for x in reps], np.int32))
+        for f in ("plan_seconds", "best_reward"):
+            rp.create_dataset(f, data=np.asarray([getattr(x, f) for x in reps], np.float64))
+        rp.create_dataset("goal_index", data=np.asarray([x.goal_index for x in reps], np.int32))
+        for f in ("plan_base_pos", "plan_feet_pos", "plan_contact"):
+            rp.create_dataset(f, data=np.asarray([getattr(x, f) for x in reps], np.float32), compression="gzip")
+        s = h.create_group("scene")
+        s.create_dataset("goals", data=np.asarray(out.scene.goals, np.float64).reshape(-1, 2))
+        s.attrs["obstacles"] = json.dumps([dataclasses.asdict(o) | {"type": type(o).__name__} for o in out.scene.obstacles])
+        s.attrs["step_obstacles"] = json.dumps(
+            [dataclasses.asdict(o) | {"type": type(o).__name__} for o in out.scene.step_obstacles])
+        artifact.save_json_attr(h, "scenario", scenario_raw)
+        h.attrs["mode"] = out.metrics["mode"]
+    return Path(path)
+
+
+def read_rollout(path: str | Path) -> dict[str, Any]:
+    with artifact.open_artifact(path, "rollout") as a:
+        try:
+            return {g: {k: np.asarray(v[()]) for k, v in a[g].items()} for g in ("robot", "reference", "errors", "replans")} | {
+                "metrics": a.manifest.metrics, "mode": str(a.h5.attrs["mode"])}
+        except KeyError as exc:
+            raise ArtifactError(f"{path} is an incomplete rollout artifact ({exc}); rerun `gmmloco execute`") from exc
