@@ -8,6 +8,11 @@ as callbacks: ``progress(step, point)`` after every evaluation (``point`` = one 
 Brax restores the observation normaliser, policy and value function, while the Adam moments restart.
 ``time_limit`` (s) stops cleanly after the first evaluation past the limit (parameters of that
 evaluation are returned), so one invocation fits a fixed device budget.
+
+A resumed run uses the same seed as the first: Brax closes its jitted functions over the per-env
+randomised physics drawn from the seed, so an unchanged seed gives unchanged programs, which JAX's
+persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``) then serves without recompiling. The
+policy differs, so the rollouts differ even though the key sequence repeats.
 """
 
 from __future__ import annotations
@@ -242,7 +247,7 @@ def run(
             reward_scaling=float(ppo_cfg["reward_scaling"]),
             num_eval_envs=int(ppo_cfg["num_eval_envs"]),
             deterministic_eval=bool(ppo_cfg["deterministic_eval"]),
-            seed=int(config["seed"]) + 1000 * (invocations - 1),
+            seed=int(config["seed"]),
             progress_fn=progress_fn,
             policy_params_fn=policy_params_fn,
             restore_params=restore,
