@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
 import traceback
 
 import typer
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads this when it is first imported
 
 from gmmloco_cli.common import STATE, err_console
 from stages import __version__

@@ -10,6 +10,7 @@ if "MENAGERIE_ROOT" not in os.environ and (_shared / "unitree_go2").is_dir():
     os.environ["MENAGERIE_ROOT"] = str(_shared)
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must be set before mujoco is imported
 
 
 @pytest.fixture

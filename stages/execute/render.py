@@ -30,6 +30,19 @@ def _add_sphere(scene, pos, radius, rgba) -> None:
     scene.ngeom += 1
 
 
+def _use_bundled_ffmpeg(mediapy) -> None:
+    """mediapy needs an ffmpeg program; take imageio-ffmpeg's bundled binary when none is on PATH."""
+    import shutil
+
+    if shutil.which("ffmpeg"):
+        return
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:
+        raise GmmlocoError("writing MP4 needs ffmpeg: install it or `pip install imageio-ffmpeg`") from exc
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
 def render_video(
     model,
     qpos: np.ndarray,
@@ -52,6 +65,8 @@ def render_video(
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mediapy
     import mujoco
+
+    _use_bundled_ffmpeg(mediapy)
 
     data = mujoco.MjData(model)
     try:

@@ -1,0 +1,140 @@
+"""execute: scene building, metrics, the rollout artifact and the CLI on the shipped artifacts."""
+
+import json
+import os
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from stages.execute import metrics as M
+from stages.execute.scene import Circle, Rect, SceneSpec, build_model, inside, robot_obstacle_contacts
+from stages.robot import constants as C
+
+ROOT = Path(__file__).resolve().parents[1]
+ART = Path(os.environ.get("GMMLOCO_TEST_ART", ROOT / "artifacts"))
+POLICY = ART / "policy.h5"
+VAE_NC = ART / "vae-ar-nocontact.h5"
+VAE_AR = ART / "vae-ar.h5"
+
+
+def test_inside_shapes():
+    c = Circle(1.0, 0.0, 0.5)
+    assert inside(c, np.array([1.2, 0.3])) and not inside(c, np.array([1.6, 0.0]))
+    r = Rect(0.0, 0.0, 2.0, 0.2, yaw=np.pi / 2)  # long along y after rotation
+    pts = np.array([[0.0, 0.9], [0.9, 0.0], [0.05, -0.5]])
+    np.testing.assert_array_equal(inside(r, pts), [True, False, True])
+    assert inside(r, np.array([0.15, 0.0]), margin=0.1)
+
+
+def test_scene_geoms_and_collision_count():
+    scene = SceneSpec(obstacles=(Rect(0.3, 0.0, 0.2, 0.6), Circle(3.0, 3.0, 0.2)),
+                      step_obstacles=(Rect(-1.0, 0.0, 0.3, 0.3),), goals=((2.0, 0.0),))
+    model, ids = build_model(scene)
+    assert len(ids) == 2 and model.geom("step_obstacle_0").contype == 0 and model.geom("goal_0").conaffinity == 0
+    data = mujoco.MjData(model)
+    data.qpos[:] = C.STANDING_QPOS
+    mujoco.mj_forward(model, data)
+    assert robot_obstacle_contacts(model, data, ids) > 0  # the robot's head is inside the first box
+    data.qpos[0] = -3.0
+    mujoco.mj_forward(model, data)
+    assert robot_obstacle_contacts(model, data, ids) == 0  # feet on the floor are not collisions
+
+
+def test_tracking_errors_known_values():
+    T = 5
+    base = np.tile([0.0, 0.0, 0.3], (T, 1))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (T, 1))
+    feet = np.tile(np.array([[0.2, 0.1, 0.02], [0.2, -0.1, 0.02], [-0.2, 0.1, 0.02], [-0.2, -0.1, 0.02]]), (T, 1, 1))
+    e = M.tracking_errors(base, quat, feet, base, np.zeros((T, 3)), feet)
+    assert all(np.allclose(v, 0) for v in e.values())
+    ref_base = base + [0.03, 0.04, 0.0]  # 5 cm off in xy; the reference feet move with it
+    ref_rpy = np.tile([0.0, 0.0, 0.1], (T, 1))
+    e = M.tracking_errors(base, quat, feet, ref_base, ref_rpy, feet + [0.03, 0.04, 0.0])
+    np.testing.assert_allclose(e["base_pos_err_m"], 0.05)
+    np.testing.assert_allclose(e["base_angle_err_rad"], 0.1, atol=1e-9)
+    assert np.all(e["feet_err_m"] > 0.005)  # the feet differ in the (rotated) reference base frame
+
+
+def test_step_obstacle_contacts_and_events():
+    scene = SceneSpec(step_obstacles=(Circle(0.0, 0.0, 0.1),))
+    feet = np.zeros((3, 4, 3))
+    feet[:, 1:, 0] = 1.0  # only FL is at the hole
+    contact = np.array([[1, 1, 1, 1], [0, 1, 1, 1], [1, 0, 0, 0]], bool)
+    assert M.step_obstacle_contacts(scene, feet, contact) == 2
+    assert M.contact_events(np.array([0, 1, 1, 0, 2, 0, 0, 1])) == 3
+    assert M.fell(np.array([[0, 0, 0.3], [0, 0, 0.05]]), np.tile([1.0, 0, 0, 0], (2, 1)))
+
+
+def test_execute_cli_errors(run_cli, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nobstacles:\n  circles: [{center: [0, 0]}]\n")
+    code, _, err = run_cli("execute", "--scenario", bad, "--out", tmp_path / "r.h5")
+    assert code == 2 and "circles[0]" in err and err.strip().count("\n") == 0
+    code, _, err = run_cli("execute", "--scenario", "slalom", "--policy", tmp_path / "nope.h5", "--out", tmp_path / "r.h5")
+    assert code == 3 and "nope.h5 does not exist" in err
+    code, _, err = run_cli("execute", "--scenario", "slalom", "--mpc", "--delay", "soon", "--out", tmp_path / "r.h5")
+    assert code == 2 and "--delay" in err
+    (tmp_path / "exists.h5").write_text("x")
+    code, _, err = run_cli("execute", "--scenario", "slalom", "--out", tmp_path / "exists.h5")
+    assert code == 2 and "--force" in err and (tmp_path / "exists.h5").read_text() == "x"
+
+
+@pytest.fixture(scope="module")
+def mpc_run(tmp_path_factory):
+    """A short MPC run of the slalom with the shipped policy and no-contact AR VAE (few iterations)."""
+    from gmmloco_cli.app import main
+
+    d = tmp_path_factory.mktemp("exec")
+    out = d / "mpc.h5"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["-q", "execute", "--mpc", "--scenario", "slalom", "--duration", "2.5", "--iterations", "3",
+                     "--delay", "7", "--policy", str(POLICY), "--vae", str(VAE_NC), "--out", str(out), "--json"])
+    return code, json.loads(buf.getvalue()), out
+
+
+def test_execute_mpc_end_to_end(mpc_run):
+    from gmmloco_cli.execute import JSON_KEYS
+    from stages.execute.store import read_rollout
+
+    code, res, out = mpc_run
+    assert code == 0
+    assert set(JSON_KEYS) <= set(res) and res["mode"] == "mpc" and res["goals_total"] == 6
+    assert res["replans"] == 2 and abs(res["duration_s"] - 2.5) < 0.03
+    r = read_rollout(out)
+    n = len(r["robot"]["time"])
+    assert r["robot"]["qpos"].shape == (n, 19) and r["reference"]["feet_pos"].shape == (n, 4, 3)
+    assert list(r["replans"]["delay_steps"]) == [0, 7, 7]
+    assert np.all(np.isfinite(r["errors"]["base_pos_err_m"]))
+    assert Path(res["plot"]).stat().st_size > 10_000 and Path(res["errors_plot"]).exists()
+
+
+def test_execute_plan_from_other_vae_fails(run_cli, tmp_path, mpc_run):
+    plan = tmp_path / "plan.h5"
+    code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", VAE_AR, "--iterations", "2", "--horizon", "1",
+                           "--out", plan)
+    assert code == 0, err
+    code, _, err = run_cli("execute", "--scenario", "wall_gap", "--plan", plan, "--vae", VAE_NC, "--policy", POLICY,
+                           "--out", tmp_path / "r.h5")
+    assert code == 3 and "planned with VAE" in err
+    code, out, err = run_cli("execute", "--scenario", "wall_gap", "--plan", plan, "--policy", POLICY, "--out",
+                             tmp_path / "r.h5", "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["mode"] == "open_loop" and abs(res["duration_s"] - 1.0) < 0.03
+
+
+def test_render_video(tmp_path, mpc_run):
+    from stages.execute.render import render_video
+    from stages.execute.store import read_rollout
+
+    r = read_rollout(mpc_run[2])
+    model, _ = build_model(SceneSpec(obstacles=(Rect(0.0, 0.0, 0.5, 0.5),)))
+    out = render_video(model, r["robot"]["qpos"][:6], tmp_path / "v.mp4", every=2, width=160, height=120,
+                       plans=[r["replans"]["plan_base_pos"][0]] * 6)
+    assert out.stat().st_size > 1000
