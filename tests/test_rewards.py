@@ -83,9 +83,11 @@ def test_indbias_contact():
 
 
 def test_indbias_slip():
-    # feet stuck to a base that moves at 0.1 m/s in x: every foot in contact slips at 0.1 m/s
+    # feet stuck to a base that moves at 0.1 m/s in x: every foot in contact slips 2 mm per step
     d = straight(v=(0.1, 0.0))
-    assert term("indbias_slip", d) == pytest.approx(-((0.1 - 1e-4) - 5e-4), rel=1e-4)
+    assert term("indbias_slip", d) == pytest.approx(-((0.002 - 1e-4) - 5e-4), rel=1e-4)
+    in_m_per_s = task_for(tolerances={"slip_speed_scale": 50.0})
+    assert term("indbias_slip", d, in_m_per_s) == pytest.approx(-((0.1 - 1e-4) - 5e-4), rel=1e-4)
     assert term("indbias_slip", straight(v=(0.1, 0.0), contact=0.0)) == 0.0
     assert term("indbias_slip", straight()) == 0.0  # standing still: no slip
 

@@ -69,7 +69,8 @@ def draw_goals(ax: Any, scenario: Any, start_xy: Any) -> None:
 
 def draw_plan(ax: Any, base_pos: Any, base_rpy: Any, feet_pos: Any, contact: Any, *, feet: bool = True,
               arrows: bool = True, color: Any = "black", lw: float = 2.0, alpha: float = 1.0,
-              label: str | None = None, feet_color: Any = None) -> None:
+              label: str | None = None, feet_color: Any = None, arrow_every: int = 12,
+              arrow_color: Any = "tab:blue") -> None:
     """Base path (with heading arrows every 0.25 s), feet paths and contact dots of one plan.
 
     feet_color: one colour for all four feet paths (default: a colour per foot, FL FR RL RR)."""
@@ -87,9 +88,9 @@ def draw_plan(ax: Any, base_pos: Any, base_rpy: Any, feet_pos: Any, contact: Any
             path_effects=_outline() if lw >= 1.5 else None)
     if arrows:
         yaw = np.asarray(base_rpy)[:, 2]
-        idx = np.arange(0, len(xy), 12)
-        ax.quiver(xy[idx, 0], xy[idx, 1], np.cos(yaw[idx]), np.sin(yaw[idx]), color="tab:blue", scale=22,
-                  width=0.004, zorder=5, alpha=alpha)
+        idx = np.arange(0, len(xy), arrow_every)
+        ax.quiver(xy[idx, 0], xy[idx, 1], np.cos(yaw[idx]), np.sin(yaw[idx]), color=arrow_color, scale=28,
+                  width=0.0035, zorder=5, alpha=alpha)
 
 
 def _outline():
@@ -113,7 +114,10 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     best: AbsTrajectory [T]; samples / components: AbsTrajectory [P, T] / [K, T].
     """
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
+    pts = np.concatenate([np.asarray(a.feet_pos)[..., :2].reshape(-1, 2) for a in (best, samples, components)])
+    span = np.ptp(np.concatenate([pts, np.asarray(start_xy, float).reshape(1, 2)]), axis=0) + 0.6
+    fig, axes = plt.subplots(1, 2, figsize=(13, float(np.clip(6.5 * span[1] / span[0] + 2.0, 4.5, 10.0))),
+                             layout="constrained")
     P = np.asarray(samples.base_pos).shape[0]
     K = np.asarray(components.base_pos).shape[0]
     ax = axes[0]
@@ -124,18 +128,19 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     draw_plan(ax, best.base_pos, best.base_rpy, best.feet_pos, best.contact, label="best plan")
     draw_goals(ax, scenario, start_xy)
     _frame(ax, f"best plan and {P} samples of the final GMM")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, frameon=False)
     ax = axes[1]
     draw_obstacles(ax, scenario)
     cmap = plt.get_cmap("tab10")
     w = np.asarray(component_weights)
     for k in range(K):
         draw_plan(ax, components.base_pos[k], components.base_rpy[k], components.feet_pos[k], components.contact[k],
-                  feet=True, arrows=True, color=cmap(k % 10), lw=2.0, alpha=0.9, label=None, feet_color=cmap(k % 10))
+                  feet=True, arrows=True, color=cmap(k % 10), lw=2.0, alpha=0.9, label=None, feet_color=cmap(k % 10),
+                  arrow_every=25, arrow_color=cmap(k % 10))
         ax.plot([], [], color=cmap(k % 10), lw=2, label=f"component {k} (w={w[k]:.2g})")
     draw_goals(ax, scenario, start_xy)
     _frame(ax, "best final sample of each component")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=4, frameon=False)
     lims = [np.array(a.get_xlim() + a.get_ylim()) for a in axes]
     lo = np.minimum(lims[0], lims[1])
     hi = np.maximum(lims[0], lims[1])

@@ -56,7 +56,8 @@ COMMON_TERMS: tuple[str, ...] = tuple(n for n in REWARD_NAMES if n not in SPLINE
 #: Tables A.10 and A.11 (scalars; runtime). step_obs_circle_tol is not in the tables: our choice.
 DEFAULT_TOLERANCES: dict[str, float] = {
     "contact_max_total": 0.01,
-    "slip_max_step": 1.0e-4,  # m/s
+    "slip_max_step": 1.0e-4,  # in the unit below
+    "slip_speed_scale": 1.0,  # feet xy speed unit: 1 = m per control step (default), 50 = m/s; see r_indbias_slip
     "slip_max_total": 5.0e-4,
     "footz_max_step": 0.02,  # m
     "footz_max_total": 1.0e-6,
@@ -168,8 +169,14 @@ def r_indbias_contact(d, start, task, static):
 
 
 def r_indbias_slip(d, start, task, static):
-    """Eq. 32: xy speed of feet in contact above s_slip_max_step, mean above s_slip_max_total."""
-    speed = safe_norm(feet_velocity(d, start, static.dt)[..., :2])
+    """Eq. 32: xy speed of feet in contact above s_slip_max_step, mean above s_slip_max_total.
+
+    The speed is the feet xy displacement per control step times ``slip_speed_scale``. Table A.10
+    labels s_slip_max_step in m/s, but with the Table A.12 weight (9e6) a speed in m/s makes even the
+    dataset's own stance slip (~0.02 m/s) cost ~1e5, ten times a 1 m goal miss, and plans stand
+    still; per-step displacement (scale 1, our default) balances the weights as the thesis's results
+    need. Set ``tolerances.slip_speed_scale=50`` for m/s."""
+    speed = safe_norm(feet_velocity(d, start, 1.0)[..., :2]) * task.tol["slip_speed_scale"]
     v = jnp.mean(d.abs.contact * jnp.maximum(speed - task.tol["slip_max_step"], 0.0))
     return -jnp.maximum(v - task.tol["slip_max_total"], 0.0)
 
