@@ -17,7 +17,7 @@ from stages.plan import stage
 from stages.plan.planner import Planner, build_task
 from stages.plan.rewards import total_reward
 from stages.plan.scenario import load_scenario
-from stages.plan.start import make_start, standing_history
+from stages.plan.start import make_start
 from stages.plan.testing import untrained_model, write_untrained_vae
 
 JSON_KEYS = ("scenario", "vae", "horizon_s", "iterations", "plan_seconds", "iterations_per_second", "best_reward",
@@ -57,12 +57,10 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     task2 = build_task(moved, cfg, T, capacities={"obstacles": task.obstacles.capacity,
                                                   "step_obstacles": task.step_obstacles.capacity}).replace(weights=weights)
     task2 = task2.replace(obstacles=task2.obstacles.replace(rect_center=task2.obstacles.rect_center + 0.3))
-    hist = standing_history()
     start2, _ = make_start("standing", (0.5, -0.2), 1.0)
     r2 = planner.plan(start2, task2, jax.random.PRNGKey(7))
     planner.plan(start, task.replace(old_ref_mask=np.ones(T, np.float32)), jax.random.PRNGKey(1))
     assert planner.num_compilations == 1
-    assert hist.base_pos.shape == (3, 3)
     assert np.linalg.norm(r2.best_abs.base_pos[0, :2] - np.array([0.5, -0.2])) < 0.2  # plans from the new start
     # more obstacles than the padded capacity is a new shape: one more compilation
     crowded = sc.__class__(**{**sc.__dict__, "rectangles": sc.rectangles * 3})

@@ -12,7 +12,6 @@ from stages.plan import rewards as R
 from stages.plan.obstacles import inside, make_obstacles, rect_potential, smoothstep
 from stages.plan.planner import build_task
 from stages.plan.scenario import parse_scenario
-from stages.plan.start import standing_history
 from stages.robot.representation import AbsTrajectory, abs_to_rel
 from stages.vae.api import Decoded, start_state_from_abs
 
@@ -259,9 +258,9 @@ def test_gradients_match_finite_differences(name):
         th = jax.tree.map(jnp.asarray, theta)
         g = jax.grad(f)(th)
         assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(g))
+        h = 1e-6
         for _ in range(3):
             u = jax.tree.map(lambda a: jnp.asarray(rng.normal(size=a.shape)), th)
-            h = 1e-6
             fd = (f(jax.tree.map(lambda a, b: a + h * b, th, u)) - f(jax.tree.map(lambda a, b: a - h * b, th, u))) / (2 * h)
             an = sum(jnp.sum(a * b) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(u), strict=True))
             assert float(an) == pytest.approx(float(fd), rel=1e-4, abs=1e-7)

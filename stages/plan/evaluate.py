@@ -36,10 +36,10 @@ def evaluate(cfg: dict[str, Any], model: Any, scenario: Scenario, *, starts: int
     use_dataset = dataset is not None and Path(dataset).exists()
     specs = random_dataset_starts(dataset, starts, rng) if use_dataset else ["standing"] * starts
     total, runs = starts * goals * seeds, []
-    for i, spec in enumerate(specs):
+    for spec in specs:
         sc_i = sample_start(scenario, rng)
         start, _ = make_start(spec, sc_i.start_xy, sc_i.start_yaw, dataset)
-        for j in range(goals):
+        for _ in range(goals):
             sc_ij = sample_goals(sc_i, rng)
             task = build_task(sc_ij, cfg, T)
             for s in range(seeds):

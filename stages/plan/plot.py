@@ -114,10 +114,7 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     best: AbsTrajectory [T]; samples / components: AbsTrajectory [P, T] / [K, T].
     """
     plt = _plt()
-    pts = np.concatenate([np.asarray(a.feet_pos)[..., :2].reshape(-1, 2) for a in (best, samples, components)])
-    span = np.ptp(np.concatenate([pts, np.asarray(start_xy, float).reshape(1, 2)]), axis=0) + 0.6
-    fig, axes = plt.subplots(1, 2, figsize=(13, float(np.clip(6.5 * span[1] / span[0] + 2.0, 4.5, 10.0))),
-                             layout="constrained")
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.5), layout="constrained")
     P = np.asarray(samples.base_pos).shape[0]
     K = np.asarray(components.base_pos).shape[0]
     ax = axes[0]
@@ -147,8 +144,10 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     for a in axes:
         a.set_xlim(min(lo[0], hi[0]), max(lo[1], hi[1]))
         a.set_ylim(min(lo[2], hi[2]), max(lo[3], hi[3]))
+    dx, dy = max(lo[1], hi[1]) - min(lo[0], hi[0]), max(lo[3], hi[3]) - min(lo[2], hi[2])
+    fig.set_size_inches(13, float(np.clip(6.2 * dy / max(dx, 1e-6) + 2.2, 4.5, 12.0)))
     if title:
-        fig.suptitle(title, fontsize=11)
+        fig.suptitle(title, fontsize=11, y=1.03)
     return _save(fig, path, force)
 
 

@@ -288,7 +288,7 @@ def _put_abs(g: Any, traj: AbsTrajectory) -> None:
 
 def _trace_arrays(res: PlanResult, seconds: float) -> dict[str, np.ndarray]:
     tr = res.trace
-    I = np.asarray(tr["elbo"]).shape[0]
+    n_it = np.asarray(tr["elbo"]).shape[0]
     terms = {k: np.asarray(v) for k, v in tr["best_aux"].items()}
     return {
         "elbo": np.asarray(tr["elbo"]),
@@ -300,7 +300,7 @@ def _trace_arrays(res: PlanResult, seconds: float) -> dict[str, np.ndarray]:
         "update_success": np.asarray(tr["update_success"]).astype(np.int8),
         "component_mean_reward": np.asarray(tr["component_mean_log_density"]),
         "component_best_reward": np.asarray(tr["component_max_log_density"]),
-        "time_s": (np.arange(1, I + 1) * (seconds / max(I, 1))).astype(np.float64),
+        "time_s": (np.arange(1, n_it + 1) * (seconds / max(n_it, 1))).astype(np.float64),
         **{f"terms/{k}": v for k, v in terms.items()},
     }
 
