@@ -41,3 +41,17 @@ def install() -> bool:
     device_put_replicated._gmmloco_shim = True  # type: ignore[attr-defined]
     jax.device_put_replicated = device_put_replicated  # type: ignore[attr-defined]
     return True
+
+
+def import_mjx() -> Any:
+    """Import ``mujoco.mjx`` with its import-time prints sent to stderr.
+
+    mujoco-mjx 3.17 prints "Failed to import warp: ..." to *stdout* when the optional warp backend is
+    absent, which would break ``--json`` output; brax imports mjx too, so call this before importing brax.
+    """
+    import contextlib
+    import sys
+
+    with contextlib.redirect_stdout(sys.stderr):
+        from mujoco import mjx
+    return mjx

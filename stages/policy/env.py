@@ -23,15 +23,19 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from brax.envs.base import Env, State
 
-from stages.policy import rewards as R
-from stages.policy.model import body_id, training_model
-from stages.policy.obs import policy_obs, policy_obs_dim, privileged_extra, privileged_obs_dim, robot_state
-from stages.policy.randomize import joint_offset
-from stages.policy.reference import Reference, step_at, window
-from stages.robot import constants as C
-from stages.robot.rotations import quat_mul
+from stages.policy.compat import import_mjx
+
+import_mjx()  # before brax, which imports mjx  # noqa: E402
+from brax.envs.base import Env, State  # noqa: E402
+
+from stages.policy import rewards as R  # noqa: E402
+from stages.policy.model import body_id, training_model  # noqa: E402
+from stages.policy.obs import policy_obs, policy_obs_dim, privileged_extra, privileged_obs_dim, robot_state  # noqa: E402
+from stages.policy.randomize import joint_offset  # noqa: E402
+from stages.policy.reference import Reference, step_at, window  # noqa: E402
+from stages.robot import constants as C  # noqa: E402
+from stages.robot.rotations import quat_mul  # noqa: E402
 
 ERROR_METRICS = ("base_xy", "base_z", "base_angle", "feet", "contact_match")
 

@@ -158,6 +158,7 @@ def run(
     """Train with Brax PPO; see the module docstring. ``config`` is a resolved policy config."""
     PC.validate(config)
     compat.install()
+    compat.import_mjx()
     import jax
     from brax.training.agents.ppo import train as ppo
 

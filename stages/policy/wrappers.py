@@ -16,8 +16,12 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import Env, State, Wrapper
-from brax.envs.wrappers.training import DomainRandomizationVmapWrapper, VmapWrapper
+
+from stages.policy.compat import import_mjx
+
+import_mjx()  # before brax, which imports mjx
+from brax.envs.base import Env, State, Wrapper  # noqa: E402
+from brax.envs.wrappers.training import DomainRandomizationVmapWrapper, VmapWrapper  # noqa: E402
 
 #: info keys owned by this wrapper (not reset by the env)
 _OWN = ("steps", "truncation", "episode_done", "episode_metrics")
