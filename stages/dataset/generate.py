@@ -6,7 +6,9 @@ optional callback ``progress(done, total, info)`` (no printing happens here).
 
 Scale-out: ``workers`` local processes (``spawn``; each builds one simulator and reuses it), or, with
 ``ray_address`` set (``auto``, ``local`` or ``ray://host:port``), one Ray task per trajectory. A worker's
-real-time factor is measured per trajectory as simulated seconds / wall seconds of that worker.
+real-time factor is measured per trajectory as simulated seconds / wall seconds of that worker. On a Ray
+cluster every node needs gmmloco installed (``pip install -e '.[ray]'``) and the Go2 model; the driver's
+``MENAGERIE_ROOT`` is forwarded to the tasks, so it must point to the same folder on every node.
 """
 
 from __future__ import annotations
