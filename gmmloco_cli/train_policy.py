@@ -69,7 +69,8 @@ def train_policy(
             parts = [f"return {point.get('eval.episode_reward', float('nan')):.1f}"]
             if "training.sps" in point:
                 parts.append(f"{point['training.sps']:,.0f} steps/s")
-            for k, label in (("base_xy_err_m", "xy"), ("base_angle_err_rad", "ang"), ("feet_err_m", "feet")):
+            for k, label in (("fall_rate", "falls"), ("base_xy_err_m", "xy"), ("base_angle_err_rad", "ang"),
+                             ("feet_err_m", "feet")):
                 if k in point:
                     parts.append(f"{label} {point[k]:.3f}")
             task.update(step - start, ", ".join(parts))
@@ -93,8 +94,10 @@ def train_policy(
         "env_steps_this_run": m["env_steps_this_run"],
         "seconds": round(time.monotonic() - t0, 1),
         "train_env_steps_per_s": m.get("train_env_steps_per_s"),
+        "wall_env_steps_per_s": m.get("wall_env_steps_per_s"),
         "eval_return": m.get("eval_return"),
         "eval_episode_length": m.get("eval_episode_length"),
+        "eval_fall_rate": m.get("eval_fall_rate"),
         "base_xy_err_m": m.get("eval_base_xy_err_m"),
         "base_angle_err_rad": m.get("eval_base_angle_err_rad"),
         "feet_err_m": m.get("eval_feet_err_m"),

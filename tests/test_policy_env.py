@@ -73,8 +73,8 @@ def test_episodes_end_and_reset_fully(rollout):
         prev, cur, nxt = rollout[i - 1], rollout[i], rollout[i + 1]
         for e in range(B):
             if cur.done[e] > 0.5:
-                trunc, fail = float(cur.info["truncation"][e]), float(prev.info["fail"][e])
-                assert trunc in (0.0, 1.0)
+                fell = float(cur.metrics["reward/terminate"][e]) < 0.0
+                assert float(cur.info["truncation"][e]) == (0.0 if fell else 1.0)
                 assert float(nxt.info["steps"][e]) == 1.0  # counting restarts after a reset
                 assert float(nxt.info["episode_metrics"]["length"][e]) == 1.0
             elif prev.done[e] < 0.5:

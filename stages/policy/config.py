@@ -57,6 +57,7 @@ _DEFAULTS: dict[str, Any] = {
     "env": {
         "ctrl_dt": 0.02,
         "sim_dt": 0.004,
+        "matmul_precision": "highest",  # JAX matmul precision while tracing env and PPO (GPU TF32 hurts MJX)
         "kp": 45.0,
         "kd": 0.5,
         "action_scale": 0.5,
@@ -142,6 +143,8 @@ def validate(cfg: dict[str, Any]) -> dict[str, Any]:
     require(abs(n - round(n)) < 1e-6 and round(n) >= 1, f"env.ctrl_dt must be a multiple of env.sim_dt, got {n:g}")
     require(env["kp"] > 0 and env["kd"] >= 0, "env.kp must be > 0 and env.kd >= 0")
     require(env["action_scale"] > 0, "env.action_scale must be > 0")
+    require(env["matmul_precision"] in ("default", "high", "highest"),
+            f"env.matmul_precision must be default, high or highest, got {env['matmul_precision']!r}")
     require(env["collisions"] in ("floor", "all"), f"env.collisions must be floor or all, got {env['collisions']!r}")
     require(env["episode_length"] >= 2, "env.episode_length must be >= 2 steps")
     require(env["min_episode_steps"] >= 1, "env.min_episode_steps must be >= 1")

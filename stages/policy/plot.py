@@ -39,7 +39,15 @@ def plot_curves(curves: dict[str, np.ndarray], path: str | Path, title: str = "t
         if log:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left")
+    falls = np.asarray(curves.get("fall_rate", []), dtype=float)
+    if len(falls) == len(step) and np.any(np.isfinite(falls)):
+        twin = axes[0, 1].twinx()
+        ok = np.isfinite(falls)
+        twin.plot(step[ok], falls[ok], color="tab:red", marker=".", label="fall rate")
+        twin.set_ylabel("fall rate")
+        twin.set_ylim(0, 1)
+        twin.legend(fontsize=8, loc="upper right")
     fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)

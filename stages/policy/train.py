@@ -129,8 +129,8 @@ def _point(step: int, metrics: dict[str, Any]) -> dict[str, float]:
     return point
 
 
-def summary(curves: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The last evaluation's main numbers."""
+def summary(curves: dict[str, np.ndarray], weight_terminate: float = 1.0) -> dict[str, Any]:
+    """The last evaluation's main numbers (``eval_fall_rate``: fraction of evaluation episodes that fell)."""
     out: dict[str, Any] = {}
     if not curves or len(curves.get("step", [])) == 0:
         return out
@@ -140,9 +140,9 @@ def summary(curves: dict[str, np.ndarray]) -> dict[str, Any]:
     for short in ERROR_CURVES:
         if short in last:
             out[f"eval_{short}"] = last[short]
-    sps = [v for v in curves.get(_curve_name("training/sps"), []) if v > 0]
-    if sps:
-        out["train_env_steps_per_s"] = float(np.median(sps))
+    term = last.get(_curve_name("eval/episode_reward/terminate"))
+    if term is not None:  # the terminate term is -weight per fallen episode
+        out["eval_fall_rate"] = -term / weight_terminate
     return out
 
 
@@ -182,19 +182,24 @@ def run(
     invocations = (resume.invocations + 1) if resume else 1
     curves: dict[str, list[float]] = {k: list(v) for k, v in (resume.curves if resume else {}).items()}
     t_start = time.monotonic()
-    latest: dict[str, Any] = {"params": None, "step": 0}
+    latest: dict[str, Any] = {"params": None, "step": 0, "sps": []}
+    w_term = float(config["rewards"]["weights"].get("terminate", 0.0)) or 1.0
 
     def output(stopped_early: bool = False) -> TrainOutput:
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in curves.items()}
         steps = offset + latest["step"]
+        sps = latest["sps"][1:] or latest["sps"]  # this run's epochs; the first one includes compiling
+        run_s = time.monotonic() - t_start
         metrics = {
             "env_steps_total": int(steps),
             "env_steps_this_run": int(latest["step"]),
-            "run_seconds": round(time.monotonic() - t_start, 1),
+            "run_seconds": round(run_s, 1),
+            "train_env_steps_per_s": float(np.median(sps)) if sps else None,
+            "wall_env_steps_per_s": latest["step"] / run_s if run_s > 0 else None,
             "invocations": invocations,
             "stopped_by_time_limit": bool(stopped_early),
             "devices": devices,
-            **summary(arrays),
+            **summary(arrays, w_term),
         }
         return TrainOutput(params=params_to_tree(latest["params"]), curves=arrays, metrics=metrics,
                            config=config, env_steps=int(steps), invocations=invocations)
@@ -206,6 +211,10 @@ def run(
         if step == 0 and resume is not None:
             return  # the initial evaluation of a resumed run repeats the last point
         point = _point(offset + step, metrics)
+        if "training.sps" in point:
+            latest["sps"].append(point["training.sps"])
+        if "eval.episode_reward.terminate" in point:
+            point["fall_rate"] = -point["eval.episode_reward.terminate"] / w_term
         n = len(curves.get("step", []))
         for k in point:
             curves.setdefault(k, [math.nan] * n)
@@ -224,36 +233,44 @@ def run(
         restore = params_from_tree(resume.params)
     stopped = False
     try:
-        _, params, _ = ppo.train(
-            environment=env,
-            eval_env=eval_env,
-            wrap_env_fn=wrap_for_training,
-            randomization_fn=rfn,
-            network_factory=factory,
-            num_timesteps=int(ppo_cfg["num_timesteps"]),
-            num_evals=PC.num_evals(ppo_cfg),
-            episode_length=int(config["env"]["episode_length"]),
-            num_envs=int(ppo_cfg["num_envs"]),
-            batch_size=int(ppo_cfg["batch_size"]),
-            num_minibatches=int(ppo_cfg["num_minibatches"]),
-            unroll_length=int(ppo_cfg["unroll_length"]),
-            num_updates_per_batch=int(ppo_cfg["num_updates_per_batch"]),
-            discounting=float(ppo_cfg["discounting"]),
-            gae_lambda=float(ppo_cfg["gae_lambda"]),
-            clipping_epsilon=float(ppo_cfg["clipping_epsilon"]),
-            learning_rate=float(ppo_cfg["learning_rate"]),
-            entropy_cost=float(ppo_cfg["entropy_cost"]),
-            max_grad_norm=float(ppo_cfg["max_grad_norm"]),
-            normalize_observations=bool(ppo_cfg["normalize_observations"]),
-            reward_scaling=float(ppo_cfg["reward_scaling"]),
-            num_eval_envs=int(ppo_cfg["num_eval_envs"]),
-            deterministic_eval=bool(ppo_cfg["deterministic_eval"]),
-            seed=int(config["seed"]),
-            progress_fn=progress_fn,
-            policy_params_fn=policy_params_fn,
-            restore_params=restore,
-        )
+        with jax.default_matmul_precision(config["env"]["matmul_precision"]):
+            _, params, _ = _train(ppo, env, eval_env, rfn, factory, wrap_for_training, config, progress_fn,
+                                  policy_params_fn, restore)
         latest["params"] = params
     except _TimeUp:
         stopped = True
     return output(stopped_early=stopped)
+
+
+def _train(ppo: Any, env: Any, eval_env: Any, rfn: Any, factory: Any, wrap: Any, config: dict[str, Any],
+           progress_fn: Any, policy_params_fn: Any, restore: Any) -> Any:
+    ppo_cfg = config["ppo"]
+    return ppo.train(
+        environment=env,
+        eval_env=eval_env,
+        wrap_env_fn=wrap,
+        randomization_fn=rfn,
+        network_factory=factory,
+        num_timesteps=int(ppo_cfg["num_timesteps"]),
+        num_evals=PC.num_evals(ppo_cfg),
+        episode_length=int(config["env"]["episode_length"]),
+        num_envs=int(ppo_cfg["num_envs"]),
+        batch_size=int(ppo_cfg["batch_size"]),
+        num_minibatches=int(ppo_cfg["num_minibatches"]),
+        unroll_length=int(ppo_cfg["unroll_length"]),
+        num_updates_per_batch=int(ppo_cfg["num_updates_per_batch"]),
+        discounting=float(ppo_cfg["discounting"]),
+        gae_lambda=float(ppo_cfg["gae_lambda"]),
+        clipping_epsilon=float(ppo_cfg["clipping_epsilon"]),
+        learning_rate=float(ppo_cfg["learning_rate"]),
+        entropy_cost=float(ppo_cfg["entropy_cost"]),
+        max_grad_norm=float(ppo_cfg["max_grad_norm"]),
+        normalize_observations=bool(ppo_cfg["normalize_observations"]),
+        reward_scaling=float(ppo_cfg["reward_scaling"]),
+        num_eval_envs=int(ppo_cfg["num_eval_envs"]),
+        deterministic_eval=bool(ppo_cfg["deterministic_eval"]),
+        seed=int(config["seed"]),
+        progress_fn=progress_fn,
+        policy_params_fn=policy_params_fn,
+        restore_params=restore,
+    )
