@@ -118,7 +118,7 @@ _DEFAULTS: dict[str, Any] = {
         "max_grad_norm": 1.0,
         "normalize_observations": True,
         "reward_scaling": 0.02,
-        "eval_every": 10_000_000,  # env steps between evaluations and checkpoints
+        "eval_every": 5_000_000,  # env steps between evaluations and checkpoints
         "num_eval_envs": 128,
         "deterministic_eval": True,
     },

@@ -142,7 +142,7 @@ def summary(curves: dict[str, np.ndarray], weight_terminate: float = 1.0) -> dic
             out[f"eval_{short}"] = last[short]
     term = last.get(_curve_name("eval/episode_reward/terminate"))
     if term is not None:  # the terminate term is -weight per fallen episode
-        out["eval_fall_rate"] = -term / weight_terminate
+        out["eval_fall_rate"] = max(0.0, -term / weight_terminate)
     return out
 
 
@@ -214,7 +214,7 @@ def run(
         if "training.sps" in point:
             latest["sps"].append(point["training.sps"])
         if "eval.episode_reward.terminate" in point:
-            point["fall_rate"] = -point["eval.episode_reward.terminate"] / w_term
+            point["fall_rate"] = max(0.0, -point["eval.episode_reward.terminate"] / w_term)
         n = len(curves.get("step", []))
         for k in point:
             curves.setdefault(k, [math.nan] * n)
