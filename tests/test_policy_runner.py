@@ -1,0 +1,91 @@
+"""The CPU MuJoCo runner (sim-to-sim tracking; the API execute builds on), with a fixed test policy."""
+
+import numpy as np
+import pytest
+
+from stages.policy import reference
+from stages.policy.config import default_config
+from stages.policy.runner import PAD_STEPS, Runner
+from stages.robot import constants as C
+from stages.robot.kinematics import feet_world_from_qpos
+
+
+class FixedPolicy:
+    """Always the same action (0: hold the default pose)."""
+
+    def __init__(self, action=None, **env):
+        self.config = default_config()
+        self.config["env"].update(env)
+        self.action = np.zeros(12) if action is None else np.asarray(action)
+        self.calls = 0
+
+    def act(self, obs):
+        assert np.shape(obs) == (120,) and np.all(np.isfinite(obs))
+        self.calls += 1
+        return self.action
+
+
+def standing_reference(T=60, x_speed=0.0):
+    q = np.tile(C.STANDING_QPOS, (T, 1))
+    q[:, 0] += x_speed * C.CONTROL_DT * np.arange(T)
+    feet = feet_world_from_qpos(q)
+    return reference.from_arrays(q[:, :3], q[:, 3:7], feet, np.ones((T, 4)), joint_pos=q[:, 7:], joint_vel=np.zeros((T, 12)))
+
+
+@pytest.mark.parametrize("model", ["scene", "scene_mjx"])
+def test_holding_the_default_pose_stands(model):
+    pol = FixedPolicy()
+    runner = Runner(pol, model=model)
+    ref = standing_reference()
+    first = runner.reset(ref)
+    assert first.ref_t == 0 and not first.done
+    for _ in range(40):
+        info = runner.step()
+    assert pol.calls == 40 and info.ref_t == 40 and not info.fell
+    # kp 45 sags under the Go2's weight (measured: base 2.5 cm lower, 3-5 cm back, pitched 0.02-0.05 rad)
+    assert 0.2 < info.base_pos[2] < 0.3 and np.abs(info.base_rpy[:2]).max() < 0.08
+    assert info.errors["base_xy"] < 0.07 and info.errors["feet"] < 0.05 and info.errors["contact_match"] == 1.0
+    assert info.contact.tolist() == [1.0] * 4
+
+
+def test_reference_end_and_set_reference_keep_the_robot():
+    runner = Runner(FixedPolicy(), model="scene")
+    runner.reset(standing_reference(T=5))
+    infos = [runner.step() for _ in range(4)]
+    assert [i.ref_t for i in infos] == [1, 2, 3, 4] and infos[-1].ref_end and infos[-1].done
+    qpos = runner.data.qpos.copy()
+    moving = standing_reference(T=300, x_speed=0.2)
+    runner.set_reference(moving, start_index=10)  # an MPC replan: new plan, robot untouched
+    np.testing.assert_array_equal(runner.data.qpos, qpos)
+    info = runner.step()
+    assert info.ref_t == 11 and not info.done
+    assert runner.bank.base_pos.shape[1] == 2 * PAD_STEPS  # padded: plans of similar length share one compile
+    assert info.errors["base_xy"] == pytest.approx(abs(moving.base_pos[11, 0] - info.base_pos[0]), abs=1e-3)
+
+
+def test_a_fall_is_reported():
+    runner = Runner(FixedPolicy(), model="scene")
+    ref = standing_reference()
+    q = np.asarray(C.STANDING_QPOS, float).copy()
+    q[2], q[3:7] = 0.4, [0.0, 1.0, 0.0, 0.0]  # upside down
+    runner.reset(ref, qpos=q)
+    infos = [runner.step() for _ in range(3)]
+    assert infos[-1].fell and infos[-1].done
+
+
+def test_pushes_are_half_sine_forces_on_the_base():
+    pol = FixedPolicy(push={"enabled": True, "velocity": [1.0, 1.0], "duration": [0.1, 0.1], "wait": [0.1, 0.1]})
+    runner = Runner(pol, model="scene", pushes=True, seed=1)
+    runner.reset(standing_reference(T=100))
+    forces = np.array([runner.step().push_force for _ in range(15)])
+    norms = np.linalg.norm(forces, axis=1)
+    base_mass = runner.model.body_mass[runner.model.body("base").id]
+    fmax = 0.5 * base_mass * 1.0 / 0.1
+    # wait 5 steps, push 5 steps (peak in the middle), wait 5, push again in a new direction
+    np.testing.assert_allclose(norms[:5], 0.0)
+    np.testing.assert_allclose(norms[5:10], fmax * np.sin(np.pi * (np.arange(5) + 0.5) / 5), rtol=1e-9)
+    np.testing.assert_allclose(norms[10:15], 0.0)
+    np.testing.assert_allclose(forces[:, 2], 0.0)
+    none = Runner(FixedPolicy(), model="scene", pushes=False)
+    none.reset(standing_reference(T=100))
+    assert max(np.linalg.norm(none.step().push_force) for _ in range(12)) == 0.0
