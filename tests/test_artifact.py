@@ -45,6 +45,7 @@ def test_create_and_open(tmp_path):
     with h5py.File(p) as h5:  # plain attrs for non-gmmloco tools
         assert h5.attrs["kind"] == "plan" and h5.attrs["schema_version"] == 1
     assert not [f for f in os.listdir(tmp_path) if f.startswith(".")]  # no temp files left
+    assert p.stat().st_mode & 0o044  # readable by others (mkstemp's 0600 is not kept)
 
 
 def test_existing_output_needs_force(tmp_path):
