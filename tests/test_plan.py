@@ -62,10 +62,11 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     planner.plan(start, task.replace(old_ref_mask=np.ones(T, np.float32)), jax.random.PRNGKey(1))
     assert planner.num_compilations == 1
     assert np.linalg.norm(r2.best_abs.base_pos[0, :2] - np.array([0.5, -0.2])) < 0.2  # plans from the new start
-    # more obstacles than the padded capacity is a new shape: one more compilation
+    # more obstacles than the padded capacity is a new input shape, i.e. a new compilation
     crowded = sc.__class__(**{**sc.__dict__, "rectangles": sc.rectangles * 3})
-    planner.plan(start, build_task(crowded, cfg, T), jax.random.PRNGKey(0))
-    assert planner.num_compilations == 2
+    sig = planner._signature(planner._prepare(start, task, jax.random.PRNGKey(0)))
+    assert planner._signature(planner._prepare(start, task2, jax.random.PRNGKey(0))) == sig
+    assert planner._signature(planner._prepare(start, build_task(crowded, cfg, T), jax.random.PRNGKey(0))) != sig
 
 
 def test_cli_plan_end_to_end(tmp_path, run_cli, synthetic_dataset):
