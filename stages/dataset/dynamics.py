@@ -39,6 +39,18 @@ class RobotTerms:
     com: np.ndarray
 
 
+def _full_mass_matrix_function(mj, m, d):
+    """``(m, d, dst) -> None`` writing the dense mass matrix, for either ``mj_fullM`` signature:
+    newer MuJoCo ``mj_fullM(m, d, dst)``, older ``mj_fullM(m, dst, d.qM)``."""
+    dst = np.zeros((m.nv, m.nv))
+    mj.mj_forward(m, d)
+    try:
+        mj.mj_fullM(m, d, dst)
+        return lambda m_, d_, out: mj.mj_fullM(m_, d_, out)
+    except TypeError:
+        return lambda m_, d_, out: mj.mj_fullM(m_, out, d_.qM)
+
+
 class RobotDynamics:
     """MuJoCo-backed rigid-body terms for the Go2 (one instance per worker; not thread-safe)."""
 
@@ -57,6 +69,7 @@ class RobotDynamics:
         self._jac = np.zeros((3, self.model.nv))
         self._jacdot = np.zeros((3, self.model.nv))
         self.com_offset, self.inertia = self._nominal_srbd()
+        self._full_m = _full_mass_matrix_function(mujoco, self.model, self.data)
 
     def _nominal_srbd(self) -> tuple[np.ndarray, np.ndarray]:
         """COM offset in the base frame [3] (m) and composite inertia about the COM in the base frame
@@ -82,10 +95,7 @@ class RobotDynamics:
         d.qvel[:] = qvel
         mj.mj_fwdPosition(m, d)
         mj.mj_fwdVelocity(m, d)
-        if hasattr(d, "qM"):  # MuJoCo < 3.3: mj_fullM(m, dst, qM)
-            mj.mj_fullM(m, self._M, d.qM)
-        else:  # MuJoCo >= 3.3 / 4.x: mj_fullM(m, d, dst)
-            mj.mj_fullM(m, d, self._M)
+        self._full_m(m, d, self._M)
         J = np.zeros((4, 3, m.nv))
         Jdqd = np.zeros((4, 3))
         feet = d.geom_xpos[self.foot_geoms].copy()
