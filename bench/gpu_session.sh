@@ -31,6 +31,15 @@ if [ "$phase" = train ]; then
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.6 XLA_FLAGS=--xla_gpu_triton_gemm_any=true \
     python3 -m gmmloco_cli train-policy "${policy_args[@]}" --force > /tmp/logs/train-first.json 2> /tmp/logs/train-first.log
   rc=$?
+  if [ -n "${WITH_BENCH:-}" ]; then  # raw MJX physics vs env steps/s (after PPO, beside the VAE jobs' tails)
+    XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 XLA_FLAGS=--xla_gpu_triton_gemm_any=true timeout "${BENCH_S:-110}" \
+      python3 bench/policy_throughput.py --no-ppo > /tmp/logs/policy-bench.json 2> /tmp/logs/policy-bench.log
+    for p in "${pids[@]}"; do wait "$p"; done
+    pids=()
+    for v in ar-nocontact spline; do [ -f "/tmp/vae-$v/vae-$v.h5" ] && cp "/tmp/vae-$v/vae-$v.h5" "artifacts/vae-$v.h5"; done
+    timeout "${PLAN_S:-100}" python3 bench/plan_speed.py --cases a,b,c --repeats 3 --vae-ar artifacts/vae-ar-nocontact.h5 \
+      > /tmp/logs/plan-speed.json 2> /tmp/logs/plan-speed.log
+  fi
 else
   [ -f runs/policy.h5 ] || { echo "runs/policy.h5 is missing: carry it" >&2; exit 1; }
   XLA_PYTHON_CLIENT_MEM_FRACTION=0.7 XLA_FLAGS=--xla_gpu_triton_gemm_any=true \
