@@ -13,27 +13,9 @@ import typer
 
 from gmmloco_cli.common import emit, log, progress
 
-SHIPPED_POLICY = "artifacts/policy.h5"
-#: --vae names; MPC defaults to the real-robot-style AR VAE without contact in the context (thesis 4.4)
-EXTRA_VAES = {"autoregressive-nocontact": "artifacts/vae-ar-nocontact.h5"}
-
 JSON_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "fell", "collisions",
              "step_obstacle_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m", "replans",
              "mean_plan_seconds", "realtime_factor")
-
-
-def _resolve_vae(vae: str):
-    from gmmloco_cli.plan import _shipped, _vae_path
-    from stages.errors import ArtifactError
-
-    if vae in EXTRA_VAES:
-        p = _shipped(EXTRA_VAES[vae])
-        if not p.exists():
-            raise ArtifactError(f"the shipped VAE {EXTRA_VAES[vae]} does not exist; train it with `gmmloco train-vae "
-                                f"--model autoregressive --no-contact-context --dataset artifacts/dataset.h5 --out "
-                                f"{EXTRA_VAES[vae]}` or pass --vae PATH")
-        return p, vae
-    return _vae_path(vae)
 
 
 def _parse_delay(delay: str) -> int:
@@ -54,7 +36,7 @@ def execute(
     scenario: str = typer.Option(..., "--scenario", help="Built-in scenario id/name (gmmloco plan --list-scenarios) or a scenario file."),
     mpc: bool = typer.Option(False, "--mpc", help="Closed-loop MPC: replan every 1 s from the current state (thesis 4.4)."),
     plan_path: Path | None = typer.Option(None, "--plan", help="Track this plan artifact (open loop) instead of planning; with --mpc: the first plan."),
-    policy_path: Path | None = typer.Option(None, "--policy", help=f"Policy artifact [{SHIPPED_POLICY}]."),
+    policy_path: Path | None = typer.Option(None, "--policy", help="Policy artifact [artifacts/policy.h5]."),
     vae: str | None = typer.Option(None, "--vae", help="autoregressive, autoregressive-nocontact, spline or a VAE artifact path [MPC: autoregressive-nocontact; open loop: the scenario's]."),
     delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...) or 'auto' (measured)."),
     no_match_old_ref: bool = typer.Option(False, "--no-match-old-ref", help="MPC: switch off the match-old-reference reward."),
@@ -72,7 +54,7 @@ def execute(
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
     """Walk the Go2 through a scenario: plan (or load a plan), track it with the policy, report and plot."""
-    from gmmloco_cli.plan import _shipped, load_vae
+    from gmmloco_cli.plan import load_vae
     from stages import artifact
     from stages.config import merge
     from stages.errors import ArtifactError
@@ -80,6 +62,8 @@ def execute(
     from stages.plan import stage
     from stages.plan.scenario import load_scenario
     from stages.plan.start import make_start
+    from stages.shipped import policy_path as resolve_policy
+    from stages.shipped import shipped, vae_path
 
     sc = load_scenario(scenario)
     mode = "mpc" if mpc else "open_loop"
@@ -93,10 +77,7 @@ def execute(
         if p is not None:
             artifact.check_output(p, force)
 
-    policy_file = policy_path or _shipped(SHIPPED_POLICY)
-    if not Path(policy_file).exists():
-        raise ArtifactError(f"policy artifact {policy_file} does not exist; train one with `gmmloco train-policy "
-                            f"--dataset artifacts/dataset.h5 --out {SHIPPED_POLICY}` or pass --policy PATH")
+    policy_file = resolve_policy(policy_path)
     from stages.policy.store import load_policy
 
     policy = load_policy(policy_file)
@@ -108,7 +89,7 @@ def execute(
     need_vae = mpc or plan is None
     vae_file = model = None
     if need_vae or vae is not None:
-        vae_file, vae_label = _resolve_vae(vae_choice)
+        vae_file, vae_label = vae_path(vae_choice)
         model = load_vae(vae_file)
         if plan is not None:
             pid, mid = plan["attrs"].get("vae_model_id", ""), getattr(model, "model_id", "")
@@ -119,7 +100,7 @@ def execute(
                                      "mpc": {"delay": d, "match_old_ref": not no_match_old_ref,
                                              **({"iterations": iterations} if iterations else {})}})
     X.check_config(cfg)
-    ds = dataset if dataset is not None else _shipped("artifacts/dataset.h5")
+    ds = dataset if dataset is not None else shipped("artifacts/dataset.h5")
 
     inputs = {"policy": policy_file}
     if vae_file is not None:

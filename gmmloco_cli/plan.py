@@ -12,34 +12,9 @@ from pathlib import Path
 import typer
 
 from gmmloco_cli.common import emit, log, progress
+from stages.shipped import DATASET, shipped, vae_path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-SHIPPED_VAES = {"autoregressive": "artifacts/vae-ar.h5", "spline": "artifacts/vae-spline.h5"}
-DEFAULT_DATASET = "artifacts/dataset.h5"
-
-
-def _shipped(rel: str) -> Path:
-    """A shipped artifact path: relative to the working directory if it exists there, else the repo."""
-    p = Path(rel)
-    if p.exists() or not (REPO_ROOT / rel).exists():
-        return p
-    return REPO_ROOT / rel
-
-
-def _vae_path(vae: str) -> tuple[Path, str]:
-    from stages.errors import ArtifactError
-
-    if vae in SHIPPED_VAES:
-        p = _shipped(SHIPPED_VAES[vae])
-        if not p.exists():
-            raise ArtifactError(
-                f"the shipped {vae} VAE {SHIPPED_VAES[vae]} does not exist yet; train it with `gmmloco train-vae "
-                f"--model {vae} --dataset artifacts/dataset.h5 --out {SHIPPED_VAES[vae]}` or pass --vae PATH")
-        return p, vae
-    p = Path(vae)
-    if not p.exists():
-        raise ArtifactError(f"VAE artifact {p} does not exist (--vae takes autoregressive, spline or a path)")
-    return p, str(p)
+DEFAULT_DATASET = DATASET
 
 
 def load_vae(path: Path):
@@ -78,7 +53,7 @@ def _list(as_json: bool) -> None:
 
 def plan(
     scenario: str | None = typer.Option(None, "--scenario", help="Built-in scenario id/name (see --list-scenarios) or a scenario file."),
-    vae: str | None = typer.Option(None, "--vae", help="autoregressive, spline (the shipped artifacts/vae-ar.h5, vae-spline.h5) or a VAE artifact path (default: the scenario's, else autoregressive)."),
+    vae: str | None = typer.Option(None, "--vae", help="autoregressive, autoregressive-nocontact, spline (the shipped artifacts/vae-ar.h5, vae-ar-nocontact.h5, vae-spline.h5) or a VAE artifact path (default: the scenario's, else autoregressive)."),
     horizon: float | None = typer.Option(None, "--horizon", help="Planning horizon in seconds (default: the scenario's, else 6)."),
     iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations (default: the scenario's for the VAE kind)."),
     components: int | None = typer.Option(None, "--components", help="GMM components K (default 5)."),
@@ -114,7 +89,7 @@ def plan(
     from stages.plan.scenario import load_scenario
 
     sc = load_scenario(scenario)
-    vae_path, vae_label = _vae_path(vae or sc.vae or "autoregressive")
+    vae_file, vae_label = vae_path(vae or sc.vae or "autoregressive")
     if eval_starts is not None:
         if eval_starts < 1 or eval_goals < 1 or eval_seeds < 1:
             raise UsageError("--eval, --eval-goals and --eval-seeds must be >= 1")
@@ -126,13 +101,13 @@ def plan(
         artifact.check_output(out, force)
         if plot is not None:
             artifact.check_output(plot, force)
-    model = load_vae(vae_path)
+    model = load_vae(vae_file)
     options = {"horizon_s": horizon, "iterations": iterations, "components": components, "samples": samples,
                "seed": seed, "vae": vae_label}
     cfg = stage.resolve_config(sc, model.kind, config_file=config_file, sets=sets, options=options)
-    ds = dataset if dataset is not None else _shipped(DEFAULT_DATASET)
+    ds = dataset if dataset is not None else shipped(DEFAULT_DATASET)
     if eval_starts is not None:
-        _evaluate(cfg, model, sc, eval_starts, eval_goals, eval_seeds, ds, out, plot, force, as_json, vae_label, vae_path)
+        _evaluate(cfg, model, sc, eval_starts, eval_goals, eval_seeds, ds, out, plot, force, as_json, vae_label, vae_file)
         return
 
     from stages.plan.start import make_start
@@ -147,11 +122,11 @@ def plan(
         task = pr.task("compile + optimise", total=cfg["iterations"])
         result = stage.run(cfg, {"model": model, "scenario": sc, "start": start_state},
                            progress=lambda i, best: task.update(i, info=f"best {best:.4g}"))
-    inputs = {"vae": vae_path}
+    inputs = {"vae": vae_file}
     if start_info.get("dataset"):
         inputs["dataset"] = start_info["dataset"]
     manifest = artifact.make_manifest("plan", config=cfg, seed=cfg["seed"], inputs=inputs)
-    vae_info = {"kind": model.kind, "model_id": getattr(model, "model_id", ""), "path": str(vae_path)}
+    vae_info = {"kind": model.kind, "model_id": getattr(model, "model_id", ""), "path": str(vae_file)}
     extra = {"out": str(out), "start": start_info, "vae_model_id": vae_info["model_id"],
              "compilations": result.planner.num_compilations}
     manifest.metrics.update({"start": start_info, "vae_model_id": vae_info["model_id"]})

@@ -106,10 +106,10 @@ def test_cli_plan_end_to_end(tmp_path, run_cli, synthetic_dataset):
 
 
 def test_cli_errors(tmp_path, run_cli, monkeypatch):
-    import gmmloco_cli.plan as cli
+    import stages.shipped as shipped
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(cli, "REPO_ROOT", tmp_path)
+    monkeypatch.setattr(shipped, "REPO_ROOT", tmp_path)
     code, _, err = run_cli("plan", "--scenario", "wall_gap")
     assert code == 3 and "artifacts/vae-ar.h5" in err and "gmmloco train-vae --model autoregressive" in err
     code, _, err = run_cli("plan", "--scenario", "wall_gap", "--vae", "spline")
