@@ -84,6 +84,9 @@ def test_execute_cli_errors(run_cli, tmp_path):
 @pytest.fixture(scope="module")
 def mpc_run(tmp_path_factory):
     """A short MPC run of the slalom with the shipped policy and no-contact AR VAE (few iterations)."""
+    missing = [p.name for p in (POLICY, VAE_NC, VAE_AR) if not p.exists()]
+    if missing:  # the end-to-end runs need trained artifacts (tests/test_examples.py covers the chain on tiny ones)
+        pytest.skip(f"{', '.join(missing)} not in {ART}: ship them or set GMMLOCO_TEST_ART")
     from gmmloco_cli.app import main
 
     d = tmp_path_factory.mktemp("exec")
