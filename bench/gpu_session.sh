@@ -41,6 +41,10 @@ if [ "$phase" = policy ]; then  # PPO alone on the GPU (processes time-slice a G
     timeout "$PLAN_S" python3 bench/plan_speed.py --cases a,b,c --repeats 2 > /tmp/logs/plan-speed.json 2> /tmp/logs/plan-speed.log
     cp /tmp/logs/plan-speed.json /tmp/logs/plan-speed.log "$out/"
   fi
+  if [ -n "${VAE_S:-}" ]; then  # VAE decode latency and training throughput on the GPU (shipped models)
+    { timeout "$VAE_S" python3 bench/vae_bench.py --model autoregressive --batches 10 --train-reps 3
+      timeout "$VAE_S" python3 bench/vae_bench.py --model spline --batches 10 --train-reps 3; } > "$out/vae-bench.json" 2> /tmp/logs/vae-bench.log
+  fi
 elif [ "$phase" = train ]; then
   for v in ar ar-nocontact spline; do
     ( XLA_PYTHON_CLIENT_PREALLOCATE=false python3 bench/vae_gpu_job.py --variant "$v" --work "/tmp/vae-$v" \
