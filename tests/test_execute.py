@@ -141,3 +141,21 @@ def test_render_video(tmp_path, mpc_run):
     out = render_video(model, r["robot"]["qpos"][:6], tmp_path / "v.mp4", every=2, width=160, height=120,
                        plans=[r["replans"]["plan_base_pos"][0]] * 6)
     assert out.stat().st_size > 1000
+
+
+def test_goal_sequence_counts_entries_not_steps():
+    from stages.execute.run import goal_step
+
+    def count(goals, path, reach=0.15):
+        idx, inside, n = 0, False, 0
+        for xy in path:
+            idx, inside, hit = goal_step(goals, idx, inside, np.asarray(xy, float), reach)
+            n += hit
+        return n, idx
+
+    near, far = (1.0, 0.0), (0.0, 0.0)
+    assert count([(1.0, 0.0)], [far, near, near, near]) == (1, 0)  # one goal: staying there is one reach
+    assert count([(1.0, 0.0)], [near, far, near]) == (2, 0)  # leaving and coming back counts again
+    two = [(1.0, 0.0), (0.0, 0.0)]
+    assert count(two, [(0.5, 0.0), near, near, (0.5, 0.0), far, far]) == (2, 0)  # both goals, then wrapped
+    assert count(two, [far, (0.5, 0.0)]) == (0, 0)  # the second goal does not count before the first

@@ -248,6 +248,19 @@ def replan_jump(errors: np.ndarray, replans: list[Replan], window: int = 10) -> 
 # ----------------------------------------------------------------------------------------------
 
 
+def goal_step(goals, index: int, was_inside: bool, xy: np.ndarray, reach: float) -> tuple[int, bool, bool]:
+    """Goal-sequence bookkeeping for one control step: (new index, inside the active goal, reached now).
+
+    A goal counts when the base enters its tolerance; the sequence then moves on and wraps around. The
+    next goal counts on entering it too, so with one goal (or the same goal twice) the base must leave
+    and come back: staying near a goal is one reach, not one per step."""
+    inside = bool(np.linalg.norm(xy - np.asarray(goals[index])) < reach)
+    if not inside or was_inside:
+        return index, inside, False
+    index = (index + 1) % len(goals)
+    return index, bool(np.linalg.norm(xy - np.asarray(goals[index])) < reach), True
+
+
 class _Sim:
     """The runner in the scenario scene, with collision counting and goal bookkeeping."""
 
@@ -262,6 +275,7 @@ class _Sim:
         self.goals_reached = 0
         self.reach = reach_tolerance
         self.plan_index = 0
+        self._inside = False  # base inside the active goal's tolerance (a goal counts on entering it)
 
     def reset(self, reference, qpos: np.ndarray) -> None:
         info = self.runner.reset(reference, 0, qpos=qpos, qvel=np.zeros(C.NV))
@@ -271,10 +285,9 @@ class _Sim:
         info = self.runner.step()
         hits = robot_obstacle_contacts(self.model, self.runner.data, self.obstacle_ids)
         if self.scene.goals:
-            g = np.asarray(self.scene.goals[self.goal_index])
-            if np.linalg.norm(info.base_pos[:2] - g) < self.reach:
-                self.goals_reached += 1
-                self.goal_index = (self.goal_index + 1) % len(self.scene.goals)
+            self.goal_index, self._inside, reached = goal_step(self.scene.goals, self.goal_index, self._inside,
+                                                               info.base_pos[:2], self.reach)
+            self.goals_reached += int(reached)
         _record(self.log, self.runner, info, hits, self.goal_index, self.plan_index)
         return info
 
