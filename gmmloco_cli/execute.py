@@ -12,6 +12,8 @@ from pathlib import Path
 import typer
 
 from gmmloco_cli.common import emit, log, progress
+from stages.shipped import DATASET, POLICY, shipped, vae_path
+from stages.shipped import policy_path as resolve_policy
 
 JSON_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "fell", "collisions",
              "step_obstacle_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m", "replans",
@@ -36,7 +38,7 @@ def execute(
     scenario: str = typer.Option(..., "--scenario", help="Built-in scenario id/name (gmmloco plan --list-scenarios) or a scenario file."),
     mpc: bool = typer.Option(False, "--mpc", help="Closed-loop MPC: replan every 1 s from the current state (thesis 4.4)."),
     plan_path: Path | None = typer.Option(None, "--plan", help="Track this plan artifact (open loop) instead of planning; with --mpc: the first plan."),
-    policy_path: Path | None = typer.Option(None, "--policy", help="Policy artifact [artifacts/policy.h5]."),
+    policy_path: Path | None = typer.Option(None, "--policy", help=f"Policy artifact [{POLICY}]."),
     vae: str | None = typer.Option(None, "--vae", help="autoregressive, autoregressive-nocontact, spline or a VAE artifact path [MPC: autoregressive-nocontact; open loop: the scenario's]."),
     delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...) or 'auto' (measured)."),
     no_match_old_ref: bool = typer.Option(False, "--no-match-old-ref", help="MPC: switch off the match-old-reference reward."),
@@ -44,7 +46,7 @@ def execute(
     iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations per plan [open loop: the scenario's; MPC: 70]."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the planner (and pushes) [0]."),
     start: str | None = typer.Option(None, "--start", help="standing, or dataset:NAME:STEP (a dataset state placed at the scenario's start)."),
-    dataset: Path | None = typer.Option(None, "--dataset", help="Dataset artifact for --start dataset:... [artifacts/dataset.h5]."),
+    dataset: Path | None = typer.Option(None, "--dataset", help=f"Dataset artifact for --start dataset:... [{DATASET}]."),
     pushes: bool = typer.Option(False, "--pushes", help="Push the robot as in training (Table A.7)."),
     sets: list[str] = typer.Option([], "--set", help="Override a plan config key, e.g. --set weights.goal_pos_end=2e4 (repeatable)."),
     out: Path | None = typer.Option(None, "--out", help="Rollout artifact [runs/<scenario>-<mode>-<time>.h5]."),
@@ -62,8 +64,6 @@ def execute(
     from stages.plan import stage
     from stages.plan.scenario import load_scenario
     from stages.plan.start import make_start
-    from stages.shipped import policy_path as resolve_policy
-    from stages.shipped import shipped, vae_path
 
     sc = load_scenario(scenario)
     mode = "mpc" if mpc else "open_loop"
@@ -100,7 +100,7 @@ def execute(
                                      "mpc": {"delay": d, "match_old_ref": not no_match_old_ref,
                                              **({"iterations": iterations} if iterations else {})}})
     X.check_config(cfg)
-    ds = dataset if dataset is not None else shipped("artifacts/dataset.h5")
+    ds = dataset if dataset is not None else shipped(DATASET)
 
     inputs = {"policy": policy_file}
     if vae_file is not None:

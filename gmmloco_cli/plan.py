@@ -14,8 +14,6 @@ import typer
 from gmmloco_cli.common import emit, log, progress
 from stages.shipped import DATASET, shipped, vae_path
 
-DEFAULT_DATASET = DATASET
-
 
 def load_vae(path: Path):
     """The LatentModel of a VAE artifact (tests may patch this)."""
@@ -60,7 +58,7 @@ def plan(
     samples: int | None = typer.Option(None, "--samples", help="Samples per component per iteration (default 50)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the GMM initialisation and sampling (default 0)."),
     start: str | None = typer.Option(None, "--start", help="standing, or dataset:NAME:STEP (a dataset state, placed at the scenario's start)."),
-    dataset: Path | None = typer.Option(None, "--dataset", help=f"Dataset artifact for --start dataset:... and --eval (default {DEFAULT_DATASET})."),
+    dataset: Path | None = typer.Option(None, "--dataset", help=f"Dataset artifact for --start dataset:... and --eval (default {DATASET})."),
     config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding plan config keys."),
     sets: list[str] = typer.Option([], "--set", help="Override a config key, e.g. --set weights.goal_pos_end=20000 (repeatable)."),
     out: Path | None = typer.Option(None, "--out", help="Plan artifact to write (default plan.h5); with --eval: a JSON summary (optional)."),
@@ -105,7 +103,7 @@ def plan(
     options = {"horizon_s": horizon, "iterations": iterations, "components": components, "samples": samples,
                "seed": seed, "vae": vae_label}
     cfg = stage.resolve_config(sc, model.kind, config_file=config_file, sets=sets, options=options)
-    ds = dataset if dataset is not None else shipped(DEFAULT_DATASET)
+    ds = dataset if dataset is not None else shipped(DATASET)
     if eval_starts is not None:
         _evaluate(cfg, model, sc, eval_starts, eval_goals, eval_seeds, ds, out, plot, force, as_json, vae_label, vae_file)
         return

@@ -129,6 +129,11 @@ def _point(step: int, metrics: dict[str, Any]) -> dict[str, float]:
     return point
 
 
+def fall_rate(terminate_reward: float, weight_terminate: float) -> float:
+    """Fraction of evaluation episodes that fell: the terminate term is -weight once per fallen episode."""
+    return max(0.0, -terminate_reward / weight_terminate)
+
+
 def summary(curves: dict[str, np.ndarray], weight_terminate: float = 1.0) -> dict[str, Any]:
     """The last evaluation's main numbers (``eval_fall_rate``: fraction of evaluation episodes that fell)."""
     out: dict[str, Any] = {}
@@ -141,8 +146,8 @@ def summary(curves: dict[str, np.ndarray], weight_terminate: float = 1.0) -> dic
         if short in last:
             out[f"eval_{short}"] = last[short]
     term = last.get(_curve_name("eval/episode_reward/terminate"))
-    if term is not None:  # the terminate term is -weight per fallen episode
-        out["eval_fall_rate"] = max(0.0, -term / weight_terminate)
+    if term is not None:
+        out["eval_fall_rate"] = fall_rate(term, weight_terminate)
     return out
 
 
@@ -214,7 +219,7 @@ def run(
         if "training.sps" in point:
             latest["sps"].append(point["training.sps"])
         if "eval.episode_reward.terminate" in point:
-            point["fall_rate"] = max(0.0, -point["eval.episode_reward.terminate"] / w_term)
+            point["fall_rate"] = fall_rate(point["eval.episode_reward.terminate"], w_term)
         n = len(curves.get("step", []))
         for k in point:
             curves.setdefault(k, [math.nan] * n)
