@@ -4,6 +4,8 @@
 #   bash bench/gpu_session.sh policy POLICY_LIMIT_S                # PPO alone (+ PLAN_S / VAE_S benchmarks)
 #   bash bench/gpu_session.sh train  POLICY_LIMIT_S VAE_BUDGET_S   # 3 VAEs in parallel + policy from scratch
 #   bash bench/gpu_session.sh resume POLICY_LIMIT_S                # policy continues + benchmarks
+#   bash bench/gpu_session.sh execute BUDGET_S                     # MPC runs of the 4.4 scenarios (+ PLAN_S)
+#   bash bench/gpu_session.sh sweep BUDGET_S FILE [PARALLEL]       # one `execute --mpc` per line of FILE
 #
 # Needs .whl/ (mujoco, mujoco-core, mujoco-mjx, brax, jaxopt, ml-collections, trimesh, glfw; the image
 # has flax, optax, orbax, h5py, typer, rich, yaml, matplotlib) and .go2/ (wheels.sh), both carried.
@@ -93,7 +95,36 @@ case "$phase" in
     for f in artifacts/vae-ar-nocontact.h5 artifacts/vae-ar.h5 artifacts/vae-spline.h5; do [ -f "$f" ] || echo "missing $f" >&2; done
     plan_bench 200
     ;;
-  *) echo "unknown phase $phase (policy, train or resume)" >&2; exit 2 ;;
+  execute)  # closed-loop MPC with the GPU planner; each run's JSON/plots/rollout go to $out/execute.tgz
+    mkdir -p /tmp/logs/execute
+    runs=("slalom --delay 15" "crosswalk --delay 15" "two_goal_mpc --delay 15" "two_goal_mpc --delay 15 --no-match-old-ref"
+          "slalom --delay auto" "two_goal_mpc --delay auto" ${EXTRA_RUNS:+"${EXTRA_RUNS[@]}"})
+    for seed in 1 2 3; do runs+=("two_goal_mpc --delay 15 --seed $seed" "two_goal_mpc --delay 15 --no-match-old-ref --seed $seed"); done
+    for r in "${runs[@]}"; do
+      left=$((limit - (SECONDS - t_begin)))
+      [ "$left" -lt 30 ] && { echo "budget spent before: $r" >&2; break; }
+      name=$(echo "$r" | tr -d '-' | tr ' ' '_')
+      timeout "$left" python3 -m gmmloco_cli execute --mpc --scenario $r --out "/tmp/logs/execute/$name.h5" --force --json \
+        > "/tmp/logs/execute/$name.json" 2> "/tmp/logs/execute/$name.log"
+      rc=$?
+      echo "$r: rc $rc at $((SECONDS - t_begin)) s: $(cut -c1-400 "/tmp/logs/execute/$name.json")" >&2
+      tar -czf "$out/.execute.tgz" -C /tmp/logs execute && mv "$out/.execute.tgz" "$out/execute.tgz"
+    done
+    [ -n "${PLAN_S:-}" ] && plan_bench "$PLAN_S" --repeats 3 --vae-ar artifacts/vae-ar-nocontact.h5
+    rc=0
+    ;;
+  sweep)  # settings sweeps: PARALLEL MPC runs at once (the GPU planner is ~0.08 s; the CPU sim is the cost)
+    list=${3:?sweep needs a file with one set of execute options per line}
+    par=${4:-8}
+    mkdir -p /tmp/logs/sweep
+    grep -v '^#' "$list" | grep -n . | XLA_PYTHON_CLIENT_PREALLOCATE=false xargs -P "$par" -L 1 \
+      bash -c 'n=${0%%:*}; timeout '"$limit"' python3 -m gmmloco_cli execute --mpc --force --json --out /tmp/logs/sweep/r$n.h5 \
+        ${0#*:} "$@" > /tmp/logs/sweep/r$n.json 2> /tmp/logs/sweep/r$n.log; echo "r$n ${0#*:} $*" > /tmp/logs/sweep/r$n.args'
+    python3 bench/sweep_table.py /tmp/logs/sweep | tee "$out/sweep.md"
+    tar -czf "$out/sweep.tgz" -C /tmp/logs sweep
+    rc=0
+    ;;
+  *) echo "unknown phase $phase (policy, train, resume, execute or sweep)" >&2; exit 2 ;;
 esac
 tar -czf "$out/policy-logs.tgz" -C /tmp logs
 cat /tmp/logs/train-*.json; grep -v -i warp /tmp/logs/train-*.log | tail -6

@@ -37,6 +37,10 @@ weights:
   goal_pos_end_steps: 1200
 tolerances:
   obs_rect_tol: 0.2
+# our addition: the end-goal rewards use the path distance around the boxes (grown by 0.25 m) instead
+# of the straight line, which has a local minimum in front of the middle box (stages/plan/navigation.py)
+goal_distance:
+  metric: geodesic
 collision:
   knee_offset: [-0.2, 0.0]
 mpc:

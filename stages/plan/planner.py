@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from stages.plan import gmmvi
+from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, goal_field
 from stages.plan.obstacles import make_obstacles
 from stages.plan.rewards import (
     DEFAULT_BASE_POINTS,
@@ -235,6 +236,7 @@ def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: d
         knee_offset=np.asarray(col.get("knee_offset", DEFAULT_KNEE_OFFSET), f),
         old_ref=empty_reference(horizon_steps) if old_ref is None else AbsTrajectory(*(np.asarray(a, f) for a in old_ref)),
         old_ref_mask=np.zeros(horizon_steps, f) if old_ref_mask is None else np.asarray(old_ref_mask, f),
+        goal_field=goal_field(end, scenario, config.get("goal_distance", DEFAULT_GOAL_DISTANCE)),
     )
 
 

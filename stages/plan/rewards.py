@@ -22,6 +22,7 @@ from typing import Any
 import jax.numpy as jnp
 from flax import struct
 
+from stages.plan.navigation import GoalField, field_distance
 from stages.plan.obstacles import Obstacles, inside, potential
 from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
 from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
@@ -100,6 +101,8 @@ class Task:
     obstacles / step_obstacles: :class:`Obstacles`. base_points [8, 2], knee_offset [2] (base frame, m).
     old_ref: AbsTrajectory of T steps aligned with the new plan's steps; old_ref_mask [T] (which steps
     the match-old-reference reward compares; all 0 = off).
+    goal_field: path distance to the end goal (:mod:`stages.plan.navigation`); when active, the end-goal
+    rewards use it instead of the straight-line error.
     """
 
     weights: dict
@@ -116,6 +119,7 @@ class Task:
     knee_offset: Any
     old_ref: AbsTrajectory
     old_ref_mask: Any
+    goal_field: GoalField
 
 
 # ----------------------------------------------------------------------------------------------
@@ -245,10 +249,18 @@ def r_goal_pos_mid(d, start, task, static):
     return -0.5 * jnp.sum(huber(err, task.tol["delta_lin"])) * task.goal_mid_active
 
 
+def goal_end_error(xy, task):
+    """Huber error of base positions xy [..., 2] to the end goal -> [...]: Eq. 36 (per-axis Huber of
+    the straight-line error), or the Huber of the path distance when the task's goal field is active."""
+    delta = task.tol["delta_lin"]
+    straight = jnp.sum(huber(xy - task.goal_end, delta), -1)
+    path = huber(field_distance(task.goal_field, xy), delta)
+    return jnp.where(task.goal_field.active > 0, path, straight)
+
+
 def r_goal_pos_end(d, start, task, static):
     """Eq. 36: Huber distance of the final base xy to the end goal (if active)."""
-    err = d.abs.base_pos[-1, :2] - task.goal_end
-    return -0.5 * jnp.sum(huber(err, task.tol["delta_lin"])) * task.goal_end_active
+    return -0.5 * goal_end_error(d.abs.base_pos[-1, :2], task) * task.goal_end_active
 
 
 def r_goal_angle_end(d, start, task, static):
@@ -264,7 +276,7 @@ def r_goal_pos_end_steps(d, start, task, static):
     G = jnp.maximum(jnp.round(task.tol["goal_end_steps_frac"] * T), 1.0)
     tt = jnp.arange(T, dtype=jnp.float32) - (T - G) + 1.0
     w = jnp.where(tt >= 1.0, tt / G, 0.0)
-    e = jnp.sum(huber(d.abs.base_pos[:, :2] - task.goal_end, task.tol["delta_lin"]), -1)
+    e = goal_end_error(d.abs.base_pos[:, :2], task)
     return -0.5 * jnp.sum(w * e) * task.goal_end_active
 
 

@@ -30,6 +30,7 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
       checkerboard: {center: [x, y], cell: 0.15, rows: 8, cols: 15, yaw: 0.0, phase: 0}
     weights: {goal_pos_end: 13000}     # reward-weight overrides (names: stages.plan.rewards)
     tolerances: {step_obs_rect_tol: 0.05}
+    goal_distance: {metric: geodesic}  # end-goal distance around obstacles (stages.plan.navigation)
     collision: {knee_offset: [-0.2, 0.0]}
     algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`)
     mpc: {duration_s: 45.0, replan_steps: 50, delays: [0, 7, 15]}   # for execute --mpc
@@ -57,7 +58,7 @@ SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
 VAE_KINDS = ("autoregressive", "spline")
 
 _TOP = {"name", "description", "thesis", "horizon_s", "iterations", "vae", "start", "goals", "obstacles",
-        "step_obstacles", "weights", "tolerances", "collision", "algorithm", "mpc"}
+        "step_obstacles", "weights", "tolerances", "goal_distance", "collision", "algorithm", "mpc"}
 _START = {"pose", "xy", "yaw", "sample"}
 _GOALS = {"end", "mid", "end_yaw", "sequence", "reach_tolerance", "sample"}
 _GOAL_SAMPLE = {"end", "mid", "two_goals", "sequence"}
@@ -100,6 +101,7 @@ class Scenario:
     step_rectangles: tuple = ()
     weights: dict = dataclasses.field(default_factory=dict)
     tolerances: dict = dataclasses.field(default_factory=dict)
+    goal_distance: dict = dataclasses.field(default_factory=dict)
     collision: dict = dataclasses.field(default_factory=dict)
     algorithm: dict = dataclasses.field(default_factory=dict)
     mpc: dict = dataclasses.field(default_factory=dict)
@@ -304,6 +306,9 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
         sec = ctx.keys(d.get(key, {}), key, set(allowed))
         kw[key] = {k: ctx.number(v, f"{key}.{k}") for k, v in sec.items()}
     # values are type-checked against the plan config when it is resolved (stage.resolve_config)
+    from stages.plan.navigation import DEFAULT_GOAL_DISTANCE
+
+    kw["goal_distance"] = ctx.keys(d.get("goal_distance") or {}, "goal_distance", set(DEFAULT_GOAL_DISTANCE))
     kw["collision"] = ctx.keys(d.get("collision") or {}, "collision", _COLLISION)
     kw["algorithm"] = ctx.keys(d.get("algorithm") or {}, "algorithm", _ALGORITHM)
     m = ctx.keys(d.get("mpc", {}) or {}, "mpc", _MPC)

@@ -35,6 +35,7 @@ from stages import artifact
 from stages.config import merge, require, resolve
 from stages.errors import ArtifactError, UsageError
 from stages.plan import gmmvi
+from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, METRICS
 from stages.plan.planner import Planner, PlannerSpec, PlanResult, build_task
 from stages.plan.rewards import (
     COMMON_TERMS,
@@ -77,6 +78,7 @@ def default_config() -> dict[str, Any]:
         },
         "weights": dict(DEFAULT_WEIGHTS),
         "tolerances": dict(DEFAULT_TOLERANCES),
+        "goal_distance": dict(DEFAULT_GOAL_DISTANCE),
         "collision": {
             "base_points": [list(p) for p in DEFAULT_BASE_POINTS],
             "knee_offset": list(DEFAULT_KNEE_OFFSET),
@@ -94,7 +96,7 @@ def scenario_overrides(sc: Scenario, kind: str) -> dict[str, Any]:
         out["horizon_s"] = sc.horizon_s
     if sc.iterations_for(kind) is not None:
         out["iterations"] = sc.iterations_for(kind)
-    for key in ("weights", "tolerances", "collision"):
+    for key in ("weights", "tolerances", "collision", "goal_distance"):
         if getattr(sc, key):
             out[key] = dict(getattr(sc, key))
     out.update(sc.algorithm)
@@ -133,6 +135,12 @@ def check_config(cfg: dict[str, Any]) -> None:
     for k, v in cfg["tolerances"].items():
         require(v >= 0, f"tolerances.{k} must be >= 0, got {v}")
     require(cfg["tolerances"]["delta_lin"] > 0, "tolerances.delta_lin must be > 0")
+    gd = cfg["goal_distance"]
+    require(gd["metric"] in METRICS, f"goal_distance.metric must be one of {', '.join(METRICS)}, got {gd['metric']!r}")
+    require(isinstance(gd["cells"], int) and 8 <= gd["cells"] <= 1024,
+            f"goal_distance.cells must be an integer in [8, 1024], got {gd['cells']!r}")
+    require(gd["inflate"] >= 0 and gd["margin"] >= 0 and gd["blocked_cost"] >= 1,
+            "goal_distance needs inflate >= 0, margin >= 0 and blocked_cost >= 1")
 
 
 def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:

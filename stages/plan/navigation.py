@@ -1,0 +1,152 @@
+"""Path distance to a goal around obstacles (a navigation function), for the goal rewards.
+
+The thesis's goal rewards (Eq. 36) use the straight-line distance of the planned base position to
+the goal. With a short MPC horizon that has a local minimum in front of an obstacle that lies on the
+straight line (the Slalom's first goal is right behind the middle box): every plan that heads for a
+gap first ends farther from the goal than standing still. Replacing the straight-line distance with
+the shortest-path distance around the (inflated) obstacles removes that minimum: it decreases along
+every path that makes progress through a gap. Our addition, not the thesis's; the scenario (or
+``--set goal_distance.metric=geodesic``) switches it on.
+
+The distance is computed once per goal on a fixed grid (Dijkstra on a 16-connected lattice, within
+~3 % of the Euclidean length in free space; ``scipy.sparse.csgraph``) and looked up in the reward by
+bilinear interpolation. Grid cells inside an obstacle grown by ``inflate`` are not forbidden but cost
+``blocked_cost`` times their length, so the field is finite everywhere and still slopes out of an
+obstacle. Outside the grid the distance is that of the nearest grid point plus the straight line to it.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+#: plan-config section ``goal_distance`` (defaults).
+DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
+    "metric": "euclidean",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles)
+    "inflate": 0.25,  # m the obstacles grow by for the path (about the Go2's half width + margin)
+    "cells": 128,  # grid cells per side (static: a change recompiles the planner)
+    "margin": 1.5,  # m around the start, goals and obstacles that the grid covers
+    "blocked_cost": 10.0,  # cost per metre inside an inflated obstacle, relative to free space
+}
+METRICS = ("euclidean", "geodesic")
+
+
+@struct.dataclass
+class GoalField:
+    """Path distance [N, N] m to one goal on a grid (index [i, j] = (x0 + i h, y0 + j h)); active 0/1."""
+
+    values: Any
+    origin: Any  # [2]
+    cell: Any  # []
+    active: Any  # []
+
+
+def inactive_field() -> GoalField:
+    f = np.float32
+    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0))
+
+
+def _blocked(xs: np.ndarray, ys: np.ndarray, circles, rects, inflate: float) -> np.ndarray:
+    X, Y = np.meshgrid(xs, ys, indexing="ij")
+    out = np.zeros(X.shape, bool)
+    for (cx, cy), r in circles:
+        out |= (X - cx) ** 2 + (Y - cy) ** 2 < (r + inflate) ** 2
+    for (cx, cy), (sx, sy), yaw in rects:
+        c, s = np.cos(yaw), np.sin(yaw)
+        lx, ly = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
+        out |= (np.abs(lx) < 0.5 * sx + inflate) & (np.abs(ly) < 0.5 * sy + inflate)
+    return out
+
+
+_MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]
+
+
+def path_distance(goal, circles, rects, lo: np.ndarray, cell: float, n: int, inflate: float,
+                  blocked_cost: float) -> np.ndarray:
+    """Dijkstra from the goal's grid cell over a 16-connected n x n lattice -> [n, n] m."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    xs, ys = lo[0] + cell * np.arange(n), lo[1] + cell * np.arange(n)
+    cost = np.where(_blocked(xs, ys, circles, rects, inflate), float(blocked_cost), 1.0)
+    idx = np.arange(n * n).reshape(n, n)
+    rows, cols, w = [], [], []
+    for di, dj in _MOVES:
+        i0, i1, j0, j1 = max(0, -di), n - max(0, di), max(0, -dj), n - max(0, dj)
+        a = idx[i0:i1, j0:j1]
+        b = idx[i0 + di:i1 + di, j0 + dj:j1 + dj]
+        ca = cost.ravel()[a.ravel()]
+        cb = cost.ravel()[b.ravel()]
+        length = cell * float(np.hypot(di, dj))
+        rows.append(a.ravel())
+        cols.append(b.ravel())
+        w.append(0.5 * (ca + cb) * length)
+    # a virtual source node (index n*n) joined to the 4 grid nodes around the goal by straight lines
+    g = (np.asarray(goal, float) - lo) / cell
+    g0 = np.clip(np.floor(g).astype(int), 0, n - 2)
+    for di in (0, 1):
+        for dj in (0, 1):
+            node = g0 + (di, dj)
+            rows.append(np.array([n * n]))
+            cols.append(np.array([idx[node[0], node[1]]]))
+            w.append(np.array([cell * float(np.hypot(*(node - g))) * cost[node[0], node[1]] + 1e-9]))
+    r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
+    N = n * n + 1
+    graph = coo_matrix((np.concatenate([ww, ww]), (np.concatenate([r, c]), np.concatenate([c, r]))), shape=(N, N))
+    dist = dijkstra(graph.tocsr(), indices=n * n)
+    return dist[:-1].reshape(n, n).astype(np.float32)
+
+
+def grid_bounds(points, circles, rects, margin: float) -> tuple[np.ndarray, float]:
+    """Lower corner and side length of the square grid covering points and obstacles (+ margin)."""
+    pts = [np.asarray(p, float) for p in points]
+    for (cx, cy), r in circles:
+        pts += [np.array([cx - r, cy - r]), np.array([cx + r, cy + r])]
+    for (cx, cy), (sx, sy), _ in rects:
+        h = 0.5 * float(np.hypot(sx, sy))
+        pts += [np.array([cx - h, cy - h]), np.array([cx + h, cy + h])]
+    P = np.stack(pts)
+    lo, hi = P.min(0) - margin, P.max(0) + margin
+    side = float(np.max(hi - lo))
+    return lo, side
+
+
+@functools.lru_cache(maxsize=64)
+def _cached(goal, circles, rects, lo, side, n, inflate, blocked_cost) -> np.ndarray:
+    return path_distance(goal, circles, rects, np.asarray(lo), side / (n - 1), n, inflate, blocked_cost)
+
+
+def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
+    """The field for ``goal`` in a scenario's obstacles; the grid covers the scenario's start, all its
+    goals and obstacles, so every goal of an MPC sequence gets the same grid (cached per goal)."""
+    if settings["metric"] != "geodesic" or goal is None:
+        return inactive_field()
+    n = int(settings["cells"])
+    points = [scenario.start_xy, goal, *scenario.goal_sequence, *(g for g in (scenario.goal_mid,) if g is not None)]
+    lo, side = grid_bounds(points, scenario.circles, scenario.rectangles, float(settings["margin"]))
+    values = _cached(tuple(map(float, goal)), scenario.circles, scenario.rectangles, tuple(map(float, lo)), side, n,
+                     float(settings["inflate"]), float(settings["blocked_cost"]))
+    f = np.float32
+    return GoalField(values, lo.astype(f), f(side / (n - 1)), f(1.0))
+
+
+def field_distance(field: GoalField, xy: Any) -> Any:
+    """Bilinear lookup of the path distance at xy [..., 2] (jnp); off the grid: nearest edge + line."""
+    n = field.values.shape[0]
+    u = (xy - field.origin) / field.cell
+    uc = jnp.clip(u, 0.0, n - 1.0)
+    outside = jnp.sqrt(jnp.sum(((u - uc) * field.cell) ** 2, -1) + 1e-12) - 1e-6
+    i0 = jnp.clip(jnp.floor(uc).astype(jnp.int32), 0, n - 2)
+    t = uc - i0
+    v = field.values
+    a = v[i0[..., 0], i0[..., 1]]
+    b = v[i0[..., 0] + 1, i0[..., 1]]
+    c = v[i0[..., 0], i0[..., 1] + 1]
+    d = v[i0[..., 0] + 1, i0[..., 1] + 1]
+    tx, ty = t[..., 0], t[..., 1]
+    inner = (1 - tx) * (1 - ty) * a + tx * (1 - ty) * b + (1 - tx) * ty * c + tx * ty * d
+    return inner + outside
