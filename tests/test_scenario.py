@@ -43,13 +43,19 @@ def test_thesis_geometry_and_overrides():
     assert abs(c1[1] - c2[1]) - 1.5 == pytest.approx(0.75)  # the gap
     sl = S.load_scenario("slalom")
     assert len(sl.goal_sequence) == 6 and [r[1] for r in sl.rectangles] == [(0.5, 0.5), (0.5, 0.5), (0.4, 0.4)]
-    cfg = resolve_config(sl, "autoregressive")  # Table A.14 and the 4.4 changes
-    w = cfg["weights"]
-    assert (w["obs_avoid_additional"], w["step_obs_avoid_feet"], w["indbias_slip"], w["goal_pos_end"],
-            w["goal_pos_mid"], w["goal_pos_end_steps"]) == (1e4, 8e3, 7.2e6, 9.6e3, 0.0, 1.2e3)
-    assert cfg["collision"]["knee_offset"] == [-0.2, 0.0] and cfg["tolerances"]["obs_rect_tol"] == 0.2
-    assert cfg["horizon_s"] == 2.0 and cfg["iterations"] == 70
-    assert S.load_scenario("crosswalk").goal_sequence == ((2.0, 0.0), (0.0, 0.0))
+    names = ("obs_avoid_additional", "step_obs_avoid_feet", "indbias_slip", "goal_pos_end", "goal_pos_mid",
+             "goal_pos_end_steps")
+    mpc = resolve_config(S.load_scenario("two_goal_mpc"), "autoregressive")  # Table A.14 and the 4.4 changes
+    assert tuple(mpc["weights"][k] for k in names) == (1e4, 8e3, 7.2e6, 9.6e3, 0.0, 1.2e3)
+    cfg = resolve_config(sl, "autoregressive")  # the same, but two weights of ours (see slalom.yaml)
+    assert tuple(cfg["weights"][k] for k in names) == (2e4, 8e3, 7.2e6, 2e4, 0.0, 1.2e3)
+    assert cfg["goal_distance"]["metric"] == "geodesic" and mpc["goal_distance"]["metric"] == "euclidean"
+    for c in (cfg, mpc):
+        assert c["collision"]["knee_offset"] == [-0.2, 0.0] and c["tolerances"]["obs_rect_tol"] == 0.2
+        assert c["horizon_s"] == 2.0 and c["iterations"] == 70
+    cross = S.load_scenario("crosswalk")
+    assert cross.goal_sequence == ((2.0, 0.0), (0.0, 0.0))
+    assert resolve_config(cross, "autoregressive")["weights"]["step_obs_avoid_feet"] == 2.5e4  # ours, see the file
 
 
 @pytest.mark.parametrize("doc, field, allowed", [

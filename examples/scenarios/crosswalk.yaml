@@ -26,7 +26,9 @@ step_obstacles:
     - {center: [1.0, 1.0], size: [1.0, 0.2]}
 weights:
   obs_avoid_additional: 10000
-  step_obs_avoid_feet: 8000
+  # Table A.14 has 8000; 2.5e4 is the 4.3 Step Crosswalk value. Measured (H100, delay 15, seeds 0/1):
+  # 82 / 203 foot-in-hole steps in 45 s instead of 393 (seed 0) with 8000 (bench/sweeps/slalom-crosswalk.txt)
+  step_obs_avoid_feet: 25000
   indbias_slip: 7200000
   goal_pos_end: 9600
   goal_pos_mid: 0
