@@ -42,6 +42,7 @@ def execute(
     vae: str | None = typer.Option(None, "--vae", help="autoregressive, autoregressive-nocontact, spline or a VAE artifact path [MPC: autoregressive-nocontact; open loop: the scenario's]."),
     delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...) or 'auto' (measured)."),
     no_match_old_ref: bool = typer.Option(False, "--no-match-old-ref", help="MPC: switch off the match-old-reference reward."),
+    replan_on_goal: bool = typer.Option(False, "--replan-on-goal", help="MPC: also replan as soon as a goal is reached (not only every 1 s)."),
     duration: float | None = typer.Option(None, "--duration", help="Seconds to run [open loop: the plan's length; MPC: the scenario's]."),
     iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations per plan [open loop: the scenario's; MPC: 70]."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the planner (and pushes) [0]."),
@@ -97,7 +98,7 @@ def execute(
                 raise ArtifactError(f"{plan_path} was planned with VAE {plan['attrs'].get('vae_path', '?')} (model id {pid}); "
                                     f"--vae {vae_choice} is model {mid}: pass the VAE the plan was made with")
     cfg = merge(X.default_config(), {"mode": mode, "seed": seed or 0, "pushes": pushes, "duration_s": duration or 0.0,
-                                     "mpc": {"delay": d, "match_old_ref": not no_match_old_ref,
+                                     "mpc": {"delay": d, "match_old_ref": not no_match_old_ref, "replan_on_goal": replan_on_goal,
                                              **({"iterations": iterations} if iterations else {})}})
     X.check_config(cfg)
     ds = dataset if dataset is not None else shipped(DATASET)

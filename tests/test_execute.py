@@ -159,3 +159,33 @@ def test_goal_sequence_counts_entries_not_steps():
     two = [(1.0, 0.0), (0.0, 0.0)]
     assert count(two, [(0.5, 0.0), near, near, (0.5, 0.0), far, far]) == (2, 0)  # both goals, then wrapped
     assert count(two, [far, (0.5, 0.0)]) == (0, 0)  # the second goal does not count before the first
+
+
+def test_replan_on_goal(tmp_path):
+    """--replan-on-goal plans for the next goal at the step the active one is reached (here at once: the
+    start lies inside the first goal's tolerance), instead of waiting for the 1 s replanning period."""
+    missing = [p.name for p in (POLICY, VAE_NC) if not p.exists()]
+    if missing:
+        pytest.skip(f"{', '.join(missing)} not in {ART}: ship them or set GMMLOCO_TEST_ART")
+    import contextlib
+    import io
+
+    from gmmloco_cli.app import main
+    from stages.execute.store import read_rollout
+
+    sc = tmp_path / "near.yaml"
+    sc.write_text("name: Near\nhorizon_s: 2.0\nstart: {pose: standing, xy: [0.0, 0.0], yaw: 0.0}\n"
+                  "goals: {sequence: [[0.4, 0.0], [3.0, 3.0]], reach_tolerance: 0.5}\n")
+    steps = {}
+    for flag in ([], ["--replan-on-goal"]):
+        out = tmp_path / f"r{len(flag)}.h5"
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            code = main(["-q", "execute", "--mpc", "--scenario", str(sc), "--duration", "1.5", "--iterations", "2",
+                         "--delay", "7", "--policy", str(POLICY), "--vae", str(VAE_NC), "--out", str(out), "--json", *flag])
+        assert code == 0
+        res = json.loads(buf.getvalue())
+        assert res["replan_on_goal"] is bool(flag) and res["goals_reached"] >= 1
+        steps[bool(flag)] = list(read_rollout(out)["replans"]["step"])
+    assert steps[False] == [0, 50]
+    assert steps[True] == [0, 1, 51]  # replanned at the goal switch (step 1), then every 50 steps from its start

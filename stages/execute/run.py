@@ -43,6 +43,7 @@ def default_config() -> dict[str, Any]:
             "delay": 15,  # control steps; -1 means "auto" (measured planning time)
             "match_old_ref": True,
             "iterations": 70,
+            "replan_on_goal": False,  # also replan as soon as the base reaches the active goal (ours)
         },
         "record_plans": True,
     }
@@ -400,9 +401,12 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, plan_cf
                                   np.asarray(res.best_abs.contact)))
             next_replan = step - d + R
             continue
+        goal_before = sim.goal_index
         info = sim.step()
         step += 1
         fell = info.fell
+        if m["replan_on_goal"] and sim.goal_index != goal_before and next_replan > step:
+            next_replan = step  # the running plan ends at the goal just reached: plan for the next one now
         if task_bar:
             task_bar.update(step * C.CONTROL_DT, info=f"goals {sim.goals_reached} replans {len(replans)}")
     wall = time.perf_counter() - t0
@@ -414,4 +418,5 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, plan_cf
     out["replan_jump_feet_m"] = replan_jump(err["feet_err_m"], replans)
     out["delay"] = "auto" if auto else int(m["delay"])
     out["match_old_ref"] = bool(m["match_old_ref"])
+    out["replan_on_goal"] = bool(m["replan_on_goal"])
     return ExecuteOutput(log, replans, out, scene, cfg, sim.model)
