@@ -50,7 +50,6 @@ def test_thesis_geometry_and_overrides():
     cfg = resolve_config(sl, "autoregressive")  # the same, but two weights of ours (see slalom.yaml)
     assert tuple(cfg["weights"][k] for k in names) == (2e4, 8e3, 7.2e6, 2e4, 0.0, 1.2e3)
     assert cfg["goal_distance"]["metric"] == "geodesic" and mpc["goal_distance"]["metric"] == "euclidean"
-    assert cfg["collision"]["base_points"][0] == [-0.3, -0.19] and mpc["collision"]["base_points"][0] == [-0.25, -0.16]
     for c in (cfg, mpc):
         assert c["collision"]["knee_offset"] == [-0.2, 0.0] and c["tolerances"]["obs_rect_tol"] == 0.2
         assert c["horizon_s"] == 2.0 and c["iterations"] == 70

@@ -49,10 +49,6 @@ goal_distance:
   metric: geodesic
 collision:
   knee_offset: [-0.2, 0.0]
-  # ours: the three rear points of Table A.11 moved from x -0.25, |y| 0.16 to x -0.3, |y| 0.19. In the
-  # collisions of 10 H100 runs, the rear thighs made 90 of 105 contacts (turning next to a box). CPU seeds 2/3:
-  # 5/5 goals with 0/0 collision events (seed 2 with the table's points: 5 goals, 3 events).
-  base_points: [[-0.3, -0.19], [0.05, -0.16], [0.35, -0.16], [-0.3, 0.19], [0.05, 0.16], [0.35, 0.16], [-0.3, 0.0], [0.35, 0.0]]
 mpc:
   duration_s: 45.0
   replan_steps: 50
