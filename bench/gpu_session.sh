@@ -98,7 +98,7 @@ case "$phase" in
   execute)  # closed-loop MPC with the GPU planner; each run's JSON/plots/rollout go to $out/execute.tgz
     mkdir -p /tmp/logs/execute
     runs=("slalom --delay 15" "crosswalk --delay 15" "two_goal_mpc --delay 15" "two_goal_mpc --delay 15 --no-match-old-ref"
-          "slalom --delay auto" "two_goal_mpc --delay auto" ${EXTRA_RUNS:+"${EXTRA_RUNS[@]}"})
+          "slalom --delay auto" "two_goal_mpc --delay auto")
     for seed in 1 2 3; do runs+=("two_goal_mpc --delay 15 --seed $seed" "two_goal_mpc --delay 15 --no-match-old-ref --seed $seed"); done
     for r in "${runs[@]}"; do
       left=$((limit - (SECONDS - t_begin)))
@@ -116,7 +116,7 @@ case "$phase" in
   sweep)  # settings sweeps: PARALLEL MPC runs at once (the GPU planner is ~0.08 s; the CPU sim is the cost)
     list=${3:?sweep needs a file with one set of execute options per line}
     par=${4:-8}
-    mkdir -p /tmp/logs/sweep
+    rm -rf /tmp/logs/sweep && mkdir -p /tmp/logs/sweep  # a warm machine keeps the last sweep's files
     grep -v '^#' "$list" | grep -n . | XLA_PYTHON_CLIENT_PREALLOCATE=false xargs -P "$par" -L 1 \
       bash -c 'n=${0%%:*}; timeout '"$limit"' python3 -m gmmloco_cli execute --mpc --force --json --out /tmp/logs/sweep/r$n.h5 \
         ${0#*:} "$@" > /tmp/logs/sweep/r$n.json 2> /tmp/logs/sweep/r$n.log; echo "r$n ${0#*:} $*" > /tmp/logs/sweep/r$n.args'

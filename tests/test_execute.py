@@ -81,12 +81,17 @@ def test_execute_cli_errors(run_cli, tmp_path):
     assert code == 2 and "--force" in err and (tmp_path / "exists.h5").read_text() == "x"
 
 
+def need_artifacts(*paths: Path) -> None:
+    """Skip unless the trained artifacts exist (tests/test_examples.py covers the chain on tiny ones)."""
+    missing = [p.name for p in paths if not p.exists()]
+    if missing:
+        pytest.skip(f"{', '.join(missing)} not in {ART}: ship them or set GMMLOCO_TEST_ART")
+
+
 @pytest.fixture(scope="module")
 def mpc_run(tmp_path_factory):
     """A short MPC run of the slalom with the shipped policy and no-contact AR VAE (few iterations)."""
-    missing = [p.name for p in (POLICY, VAE_NC, VAE_AR) if not p.exists()]
-    if missing:  # the end-to-end runs need trained artifacts (tests/test_examples.py covers the chain on tiny ones)
-        pytest.skip(f"{', '.join(missing)} not in {ART}: ship them or set GMMLOCO_TEST_ART")
+    need_artifacts(POLICY, VAE_NC, VAE_AR)
     from gmmloco_cli.app import main
 
     d = tmp_path_factory.mktemp("exec")
@@ -161,16 +166,10 @@ def test_goal_sequence_counts_entries_not_steps():
     assert count(two, [far, (0.5, 0.0)]) == (0, 0)  # the second goal does not count before the first
 
 
-def test_replan_on_goal(tmp_path):
+def test_replan_on_goal(run_cli, tmp_path):
     """--replan-on-goal plans for the next goal at the step the active one is reached (here at once: the
     start lies inside the first goal's tolerance), instead of waiting for the 1 s replanning period."""
-    missing = [p.name for p in (POLICY, VAE_NC) if not p.exists()]
-    if missing:
-        pytest.skip(f"{', '.join(missing)} not in {ART}: ship them or set GMMLOCO_TEST_ART")
-    import contextlib
-    import io
-
-    from gmmloco_cli.app import main
+    need_artifacts(POLICY, VAE_NC)
     from stages.execute.store import read_rollout
 
     sc = tmp_path / "near.yaml"
@@ -179,12 +178,10 @@ def test_replan_on_goal(tmp_path):
     steps = {}
     for flag in ([], ["--replan-on-goal"]):
         out = tmp_path / f"r{len(flag)}.h5"
-        buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
-            code = main(["-q", "execute", "--mpc", "--scenario", str(sc), "--duration", "1.5", "--iterations", "2",
-                         "--delay", "7", "--policy", str(POLICY), "--vae", str(VAE_NC), "--out", str(out), "--json", *flag])
-        assert code == 0
-        res = json.loads(buf.getvalue())
+        code, stdout, err = run_cli("-q", "execute", "--mpc", "--scenario", sc, "--duration", "1.5", "--iterations", "2",
+                                    "--delay", "7", "--policy", POLICY, "--vae", VAE_NC, "--out", out, "--json", *flag)
+        assert code == 0, err
+        res = json.loads(stdout)
         assert res["replan_on_goal"] is bool(flag) and res["goals_reached"] >= 1
         steps[bool(flag)] = list(read_rollout(out)["replans"]["step"])
     assert steps[False] == [0, 50]

@@ -27,7 +27,8 @@ step_obstacles:
 weights:
   obs_avoid_additional: 10000
   # Table A.14 has 8000; 2.5e4 is the 4.3 Step Crosswalk value. Measured (H100, delay 15, seeds 0/1):
-  # 82 / 203 foot-in-hole steps in 45 s instead of 393 (seed 0) with 8000 (bench/sweeps/slalom-crosswalk.txt)
+  # 82 / 203 foot-in-hole steps in 45 s (bench/results/h100-sweep-slalom-crosswalk.md) instead of 393 with
+  # 8000 (seed 0, bench/results/h100-execute.json)
   step_obs_avoid_feet: 25000
   indbias_slip: 7200000
   goal_pos_end: 9600

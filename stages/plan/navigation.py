@@ -24,6 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from stages.plan.obstacles import inside, make_obstacles
+
 #: plan-config section ``goal_distance`` (defaults).
 DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
     "metric": "euclidean",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles)
@@ -50,18 +52,6 @@ def inactive_field() -> GoalField:
     return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0))
 
 
-def _blocked(xs: np.ndarray, ys: np.ndarray, circles, rects, inflate: float) -> np.ndarray:
-    X, Y = np.meshgrid(xs, ys, indexing="ij")
-    out = np.zeros(X.shape, bool)
-    for (cx, cy), r in circles:
-        out |= (X - cx) ** 2 + (Y - cy) ** 2 < (r + inflate) ** 2
-    for (cx, cy), (sx, sy), yaw in rects:
-        c, s = np.cos(yaw), np.sin(yaw)
-        lx, ly = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
-        out |= (np.abs(lx) < 0.5 * sx + inflate) & (np.abs(ly) < 0.5 * sy + inflate)
-    return out
-
-
 _MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]
 
 
@@ -72,19 +62,19 @@ def path_distance(goal, circles, rects, lo: np.ndarray, cell: float, n: int, inf
     from scipy.sparse.csgraph import dijkstra
 
     xs, ys = lo[0] + cell * np.arange(n), lo[1] + cell * np.arange(n)
-    cost = np.where(_blocked(xs, ys, circles, rects, inflate), float(blocked_cost), 1.0)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
+    blocked = np.asarray(inside(grid, make_obstacles(circles, rects), margin=inflate))
+    cost = np.where(blocked, float(blocked_cost), 1.0)
+    flat = cost.ravel()
     idx = np.arange(n * n).reshape(n, n)
     rows, cols, w = [], [], []
     for di, dj in _MOVES:
         i0, i1, j0, j1 = max(0, -di), n - max(0, di), max(0, -dj), n - max(0, dj)
-        a = idx[i0:i1, j0:j1]
-        b = idx[i0 + di:i1 + di, j0 + dj:j1 + dj]
-        ca = cost.ravel()[a.ravel()]
-        cb = cost.ravel()[b.ravel()]
-        length = cell * float(np.hypot(di, dj))
-        rows.append(a.ravel())
-        cols.append(b.ravel())
-        w.append(0.5 * (ca + cb) * length)
+        a = idx[i0:i1, j0:j1].ravel()
+        b = idx[i0 + di:i1 + di, j0 + dj:j1 + dj].ravel()
+        rows.append(a)
+        cols.append(b)
+        w.append(0.5 * (flat[a] + flat[b]) * cell * float(np.hypot(di, dj)))
     # a virtual source node (index n*n) joined to the 4 grid nodes around the goal by straight lines
     g = (np.asarray(goal, float) - lo) / cell
     g0 = np.clip(np.floor(g).astype(int), 0, n - 2)

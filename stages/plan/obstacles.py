@@ -105,10 +105,11 @@ def potential(p: Any, obs: Obstacles, circle_tol: Any, rect_tol: Any, expos: Seq
     return circle_potential(p, obs, circle_tol) + rect_potential(p, obs, rect_tol, expos, weights)
 
 
-def inside(p: Any, obs: Obstacles) -> Any:
-    """Exact geometry, no tolerance: is p [..., 2] inside any real obstacle? -> bool [...]."""
+def inside(p: Any, obs: Obstacles, margin: float = 0.0) -> Any:
+    """Exact geometry (no tolerance unless ``margin`` grows every shape by it, m): is p [..., 2] inside
+    any real obstacle? -> bool [...]."""
     d2 = jnp.sum((p[..., None, :] - obs.circle_center) ** 2, -1)
-    in_c = (d2 < obs.circle_radius**2) & (obs.circle_mask > 0)
+    in_c = (d2 < (obs.circle_radius + margin) ** 2) & (obs.circle_mask > 0)
     local = _local(p, obs)
-    in_r = jnp.all(jnp.abs(local) < 0.5 * obs.rect_size, -1) & (obs.rect_mask > 0)
+    in_r = jnp.all(jnp.abs(local) < 0.5 * obs.rect_size + margin, -1) & (obs.rect_mask > 0)
     return jnp.any(in_c, -1) | jnp.any(in_r, -1)
