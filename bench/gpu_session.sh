@@ -3,7 +3,7 @@
 #
 #   bash bench/gpu_session.sh policy POLICY_LIMIT_S                # PPO alone (+ PLAN_S / VAE_S benchmarks)
 #   bash bench/gpu_session.sh train  POLICY_LIMIT_S VAE_BUDGET_S   # 3 VAEs in parallel + policy from scratch
-#   bash bench/gpu_session.sh resume POLICY_LIMIT_S                # policy continues + benchmarks
+#   bash bench/gpu_session.sh resume POLICY_LIMIT_S                # policy continues (+ BENCH_S / PLAN_S benchmarks)
 #   bash bench/gpu_session.sh execute BUDGET_S                     # MPC runs of the 4.4 scenarios (+ PLAN_S)
 #   bash bench/gpu_session.sh sweep BUDGET_S FILE [PARALLEL]       # one `execute --mpc` per line of FILE
 #
@@ -88,12 +88,13 @@ case "$phase" in
       [ -n "${BENCH_S:-}" ] && throughput_bench "$BENCH_S"
     fi
     ;;
-  resume)
-    [ -f runs/policy.h5 ] || { echo "runs/policy.h5 is missing: carry it" >&2; exit 1; }
-    train_policy 0.7 train-resume --resume runs/policy.h5
-    throughput_bench 150
-    for f in artifacts/vae-ar-nocontact.h5 artifacts/vae-ar.h5 artifacts/vae-spline.h5; do [ -f "$f" ] || echo "missing $f" >&2; done
-    plan_bench 200
+  resume)  # continue PPO from $RESUME (default runs/policy.h5, else the shipped policy); POLICY_ARGS adds options
+    src=${RESUME:-runs/policy.h5}
+    [ -f "$src" ] || src=artifacts/policy.h5
+    [ "$src" = runs/policy.h5 ] || cp "$src" runs/policy.h5
+    train_policy 0.7 train-resume --resume runs/policy.h5 ${POLICY_ARGS:-} "${set_args[@]}"
+    [ -n "${BENCH_S:-}" ] && throughput_bench "$BENCH_S" && cp /tmp/logs/policy-bench.json "$out/"
+    [ -n "${PLAN_S:-}" ] && plan_bench "$PLAN_S" --repeats 3 --vae-ar artifacts/vae-ar-nocontact.h5
     ;;
   execute)  # closed-loop MPC with the GPU planner; each run's JSON/plots/rollout go to $out/execute.tgz
     mkdir -p /tmp/logs/execute

@@ -186,3 +186,30 @@ def test_replan_on_goal(run_cli, tmp_path):
         steps[bool(flag)] = list(read_rollout(out)["replans"]["step"])
     assert steps[False] == [0, 50]
     assert steps[True] == [0, 1, 51]  # replanned at the goal switch (step 1), then every 50 steps from its start
+
+
+def test_rollout_report(mpc_run):
+    """bench/rollout_report.py: contacts by body from replayed states, step contacts split plan/tracking."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rollout_report", ROOT / "bench" / "rollout_report.py")
+    rr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rr)
+    scene = SceneSpec(obstacles=(Rect(0.3, 0.0, 0.2, 0.6),), step_obstacles=(Rect(1.0, 0.0, 0.2, 0.2),))
+    q = np.array(C.STANDING_QPOS, float)
+    far = q.copy()
+    far[0] = -3.0
+    hits = rr.collisions_by_body(scene, np.stack([q, far]))
+    assert hits and sum(hits.values()) > 0  # the head is inside the box at the first state only
+    assert rr.collisions_by_body(scene, far[None]) == {}
+    feet = np.zeros((2, 4, 3))
+    feet[:, 0, :2] = (1.0, 0.0)  # FL inside the hole at both steps
+    ref = feet.copy()
+    ref[1, 0, :2] = (1.5, 0.0)  # ... but the reference put it outside at the second
+    sc = rr.step_contacts(scene, feet, np.ones((2, 4)), ref)
+    assert sc == {"total": 2, "from_plan": 1, "from_tracking": 1, "by_foot": {"FL": 2, "FR": 0, "RL": 0, "RR": 0}}
+    from stages.execute.store import read_rollout
+
+    rep = rr.report(mpc_run[2])
+    assert rep["scenario"] == "Slalom" and rep["step_contacts"] == {"total": 0}
+    assert rep["collision_steps"] == int(np.sum(read_rollout(mpc_run[2])["errors"]["collisions"] > 0))
