@@ -110,8 +110,14 @@ def main() -> int:
     ap.add_argument("rollouts", nargs="+", type=Path)
     ap.add_argument("--json", action="store_true", help="one JSON object per line instead of text")
     args = ap.parse_args()
+    from stages.errors import GmmlocoError
+
     for p in args.rollouts:
-        rep = report(p)
+        try:
+            rep = report(p)
+        except GmmlocoError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 3
         if args.json:
             print(json.dumps(rep))
             continue
