@@ -48,7 +48,7 @@ def test_thesis_geometry_and_overrides():
     mpc = resolve_config(S.load_scenario("two_goal_mpc"), "autoregressive")  # Table A.14 and the 4.4 changes
     assert tuple(mpc["weights"][k] for k in names) == (1e4, 8e3, 7.2e6, 9.6e3, 0.0, 1.2e3)
     cfg = resolve_config(sl, "autoregressive")  # the same, but two weights of ours (see slalom.yaml)
-    assert tuple(cfg["weights"][k] for k in names) == (2e4, 8e3, 7.2e6, 2e4, 0.0, 1.2e3)
+    assert tuple(cfg["weights"][k] for k in names) == (4e4, 8e3, 7.2e6, 4e4, 0.0, 1.2e3)
     assert cfg["goal_distance"]["metric"] == "geodesic" and mpc["goal_distance"]["metric"] == "euclidean"
     for c in (cfg, mpc):
         assert c["collision"]["knee_offset"] == [-0.2, 0.0] and c["tolerances"]["obs_rect_tol"] == 0.2

@@ -29,16 +29,18 @@ obstacles:
     - {center: [0.0, 0.0], size: [0.5, 0.5]}
     - {center: [1.2, 0.0], size: [0.4, 0.4]}
 # Table A.14 has obs_avoid_additional 1e4 and goal_pos_end 9600. Ours, measured with the path-distance
-# goal below (H100, delay 15, bench/results/h100-sweep-*.md): with 2e4 / 2e4 the robot reached 5.0 of
-# the 6 goals in 45 s on average over 14 seeds, all six in 3 of them; with the table's weights 4.0 over 4 seeds,
-# all six in none. obs_rect_tol 0.25 leaves less free width in the 0.75 m gaps than the body points
-# need (0.25 m vs 0.32 m): over 4 CPU seeds it reached 4.5 goals, and in one run the robot
-# went back and forth inside a gap.
+# goal below (delay 15): 2e4 / 2e4 reached 5.0 of the 6 goals in 45 s on average over 14 H100 seeds
+# (bench/results/h100-sweep-*.md), the table's weights 4.0 over 4. With the 24.7 M-step policy, on the
+# 2-core CPU, seeds 0-3: 4e4 / 4e4 reached 6, 7, 7, 6 goals (the sequence wraps) with 0, 0, 0, 1 collision
+# events; 2e4 / 2e4 reached 5 and 6 (seeds 0, 1) with 8 and 0. The 45 s leave little slack: the shortest
+# path through the six goals is 12.6 m (>= 0.26 m/s needed, the dataset's commands reach 0.35 m/s).
+# obs_rect_tol 0.25 leaves less free width in the 0.75 m gaps than the body points need (0.25 m vs
+# 0.32 m): over 4 CPU seeds it reached 4.5 goals, and in one run the robot went back and forth in a gap.
 weights:
-  obs_avoid_additional: 20000
+  obs_avoid_additional: 40000
   step_obs_avoid_feet: 8000
   indbias_slip: 7200000
-  goal_pos_end: 20000
+  goal_pos_end: 40000
   goal_pos_mid: 0
   goal_pos_end_steps: 1200
 tolerances:
