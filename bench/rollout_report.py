@@ -28,27 +28,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 FEET = ("FL", "FR", "RL", "RR")
 
 
-def load_scene(path: Path):
-    from stages import artifact
-    from stages.execute.scene import Circle, Rect, SceneSpec
-
-    def shapes(text: str):
-        out = []
-        for d in json.loads(text):
-            kind = d.pop("type")
-            out.append(Circle(**d) if kind == "Circle" else Rect(**d))
-        return tuple(out)
-
-    with artifact.open_artifact(path, "rollout") as a:
-        s = a["scene"]
-        return SceneSpec(obstacles=shapes(s.attrs["obstacles"]), step_obstacles=shapes(s.attrs["step_obstacles"]),
-                         goals=tuple(map(tuple, np.asarray(s["goals"][()]))))
-
-
 def collisions_by_body(scene, qpos: np.ndarray) -> dict[str, int]:
     import mujoco
 
-    from stages.execute.scene import build_model
+    from stages.execute.scene import build_model, robot_obstacle_contact_bodies
 
     if not scene.obstacles:
         return {}
@@ -58,27 +41,17 @@ def collisions_by_body(scene, qpos: np.ndarray) -> dict[str, int]:
     for q in qpos:
         data.qpos[:] = q
         mujoco.mj_forward(model, data)
-        for c in data.contact[: data.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if g1 in ids or g2 in ids:
-                other = g2 if g1 in ids else g1
-                body = int(model.geom_bodyid[other])
-                if body != 0:
-                    counts[model.body(body).name] += 1
+        counts.update(model.body(int(b)).name for b in robot_obstacle_contact_bodies(model, data, ids))
     return dict(counts.most_common())
 
 
 def step_contacts(scene, feet: np.ndarray, contact: np.ndarray, ref_feet: np.ndarray) -> dict:
-    from stages.execute.scene import inside
+    from stages.execute.metrics import in_step_obstacle
 
     if not scene.step_obstacles:
         return {"total": 0}
-    hit = np.zeros(contact.shape, bool)
-    ref_in = np.zeros(contact.shape, bool)
-    for shape in scene.step_obstacles:
-        hit |= inside(shape, feet[..., :2])
-        ref_in |= inside(shape, ref_feet[..., :2])
-    hit &= contact.astype(bool)
+    hit = in_step_obstacle(scene, feet) & contact.astype(bool)
+    ref_in = in_step_obstacle(scene, ref_feet)
     return {"total": int(hit.sum()), "from_plan": int((hit & ref_in).sum()), "from_tracking": int((hit & ~ref_in).sum()),
             "by_foot": {f: int(n) for f, n in zip(FEET, hit.sum(0), strict=True)}}
 
@@ -87,7 +60,7 @@ def report(path: Path) -> dict:
     from stages.execute.store import read_rollout
 
     r = read_rollout(path)
-    scene = load_scene(path)
+    scene = r["scene"]
     t = r["robot"]["time"]
     g = r["errors"]["goal_index"]
     switch = np.nonzero(np.diff(g))[0] + 1

@@ -32,15 +32,17 @@ def tracking_errors(
     return {"base_pos_err_m": xy, "base_angle_err_rad": angle, "feet_err_m": feet}
 
 
+def in_step_obstacle(scene: SceneSpec, feet_pos: np.ndarray) -> np.ndarray:
+    """Whether each foot lies inside any step obstacle: feet_pos [T,4,3] -> bool [T,4]."""
+    hit = np.zeros(feet_pos.shape[:-1], bool)
+    for shape in scene.step_obstacles:
+        hit |= inside(shape, feet_pos[..., :2])
+    return hit
+
+
 def step_obstacle_contacts(scene: SceneSpec, feet_pos: np.ndarray, contact: np.ndarray) -> int:
     """Number of (step, foot) pairs with the foot in contact inside a step obstacle. feet_pos [T,4,3]."""
-    if not scene.step_obstacles:
-        return 0
-    xy = feet_pos[..., :2]
-    hit = np.zeros(contact.shape, bool)
-    for shape in scene.step_obstacles:
-        hit |= inside(shape, xy)
-    return int(np.sum(hit & contact.astype(bool)))
+    return int(np.sum(in_step_obstacle(scene, feet_pos) & contact.astype(bool)))
 
 
 def contact_events(per_step_counts: np.ndarray) -> int:

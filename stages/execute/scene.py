@@ -96,14 +96,19 @@ def inside(shape: Circle | Rect, xy: np.ndarray, margin: float = 0.0) -> np.ndar
     return np.all(np.abs(local) <= np.array([shape.size_x, shape.size_y]) / 2 + margin, axis=-1)
 
 
-def robot_obstacle_contacts(model, data, obstacle_ids: np.ndarray) -> int:
-    """Number of active contacts between any robot geom and any obstacle geom."""
+def robot_obstacle_contact_bodies(model, data, obstacle_ids: np.ndarray) -> np.ndarray:
+    """Robot body ids of the active contacts between a robot geom and an obstacle geom (one per contact)."""
     if len(obstacle_ids) == 0 or data.ncon == 0:
-        return 0
+        return np.zeros(0, int)
     g1 = data.contact.geom1[: data.ncon]
     g2 = data.contact.geom2[: data.ncon]
     hit1 = np.isin(g1, obstacle_ids)
     hit2 = np.isin(g2, obstacle_ids)
-    # an obstacle touching the floor is not a collision; count contacts with a robot geom on the other side
-    robot = model.geom_bodyid[np.where(hit1, g2, g1)] != 0
-    return int(np.sum((hit1 | hit2) & robot))
+    # an obstacle touching the floor is not a collision; keep contacts with a robot geom on the other side
+    body = model.geom_bodyid[np.where(hit1, g2, g1)]
+    return body[(hit1 | hit2) & (body != 0)]
+
+
+def robot_obstacle_contacts(model, data, obstacle_ids: np.ndarray) -> int:
+    """Number of active contacts between any robot geom and any obstacle geom."""
+    return int(robot_obstacle_contact_bodies(model, data, obstacle_ids).size)

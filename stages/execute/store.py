@@ -8,7 +8,7 @@
                 plan_index [N]
     /replans    step [R], active_step [R], delay_steps [R], plan_seconds [R], goal_index [R], best_reward [R],
                 plan_base_pos [R, T, 3], plan_feet_pos [R, T, 4, 3], plan_contact [R, T, 4]
-    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON)
+    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON; read back as a SceneSpec)
     root attrs  scenario (JSON), mode; the manifest's metrics are the ``gmmloco execute --json`` result
 """
 
@@ -25,6 +25,7 @@ from stages import artifact
 from stages.errors import ArtifactError
 from stages.execute import metrics as M
 from stages.execute.run import ExecuteOutput
+from stages.execute.scene import Circle, Rect, SceneSpec
 
 
 def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manifest, scenario_raw: dict, *,
@@ -65,10 +66,20 @@ def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manif
     return Path(path)
 
 
+def _shapes(text: str) -> tuple:
+    """The inverse of the JSON written for /scene obstacles: [{type, fields...}] -> Circle / Rect tuple."""
+    kinds = {"Circle": Circle, "Rect": Rect}
+    return tuple(kinds[d.pop("type")](**d) for d in json.loads(text))
+
+
 def read_rollout(path: str | Path) -> dict[str, Any]:
+    """The rollout's groups as arrays, plus ``metrics``, ``mode`` and ``scene`` (a SceneSpec)."""
     with artifact.open_artifact(path, "rollout") as a:
         try:
+            sc = a["scene"]
+            scene = SceneSpec(obstacles=_shapes(sc.attrs["obstacles"]), step_obstacles=_shapes(sc.attrs["step_obstacles"]),
+                              goals=tuple(map(tuple, np.asarray(sc["goals"][()]))))
             return {g: {k: np.asarray(v[()]) for k, v in a[g].items()} for g in ("robot", "reference", "errors", "replans")} | {
-                "metrics": a.manifest.metrics, "mode": str(a.h5.attrs["mode"])}
+                "metrics": a.manifest.metrics, "mode": str(a.h5.attrs["mode"]), "scene": scene}
         except KeyError as exc:
             raise ArtifactError(f"{path} is an incomplete rollout artifact ({exc}); rerun `gmmloco execute`") from exc
