@@ -154,6 +154,21 @@ def test_rectangle_obstacle_potential():
     assert bool(inside(jnp.array([0.29, 0.7]), wide)) and not bool(inside(jnp.array([0.31, 0.0]), wide))
 
 
+def test_crosswalk_hole_corners():
+    """A 1 m x 0.2 m hole (the Crosswalk's, tolerance 0.15): with the step-obstacle degrees (2, 4) of
+    Table A.11 a point 1 cm inside the long edge, 3 cm from the end, is barely penalised; the normal
+    rectangles' degrees (2, 4, 6) / (1, 1, 3), which examples/scenarios/crosswalk.yaml uses, cover it. The
+    centre of the 0.2 m strip between two holes stays free with both."""
+    holes = make_obstacles(rects=[((1.0, 0.2), (1.0, 0.2), 0.0), ((1.0, -0.2), (1.0, 0.2), 0.0)])
+    near_corner, strip = jnp.array([0.53, 0.11]), jnp.array([1.0, 0.0])
+    assert bool(inside(near_corner, holes))
+    thesis = float(rect_potential(near_corner, holes, 0.15, (2, 4), (1, 1)))
+    sharp = float(rect_potential(near_corner, holes, 0.15, (2, 4, 6), (1, 1, 3)))
+    assert thesis < 0.2 and sharp > 0.5
+    for expos, weights in (((2, 4), (1, 1)), ((2, 4, 6), (1, 1, 3))):
+        assert float(rect_potential(strip, holes, 0.15, expos, weights)) == pytest.approx(0.0, abs=1e-6)
+
+
 def test_feet_and_additional_points():
     # a circle around the front-left foot only (foot at (0.19, 0.14) when the base is at the origin)
     t = task_for({"obstacles": {"circles": [{"center": [0.19, 0.14], "radius": 0.02}]}})

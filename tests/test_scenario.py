@@ -55,7 +55,12 @@ def test_thesis_geometry_and_overrides():
         assert c["horizon_s"] == 2.0 and c["iterations"] == 70
     cross = S.load_scenario("crosswalk")
     assert cross.goal_sequence == ((2.0, 0.0), (0.0, 0.0))
-    assert resolve_config(cross, "autoregressive")["weights"]["step_obs_avoid_feet"] == 2.5e4  # ours, see the file
+    ccfg = resolve_config(cross, "autoregressive")
+    assert ccfg["weights"]["step_obs_avoid_feet"] == 2.5e4  # ours, see the file
+    assert ccfg["collision"]["step_obs_rect_ells_expos"] == [2, 4, 6]  # ours: sharper hole corners
+    assert ccfg["collision"]["step_obs_rect_ells_weights"] == [1.0, 1.0, 3.0]
+    step = resolve_config(S.load_scenario("step_crosswalk"), "autoregressive")["collision"]  # 4.3 keeps A.11
+    assert step["step_obs_rect_ells_expos"] == [2, 4]
 
 
 @pytest.mark.parametrize("doc, field, allowed", [

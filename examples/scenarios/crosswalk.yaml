@@ -37,6 +37,16 @@ weights:
 tolerances:
   obs_rect_tol: 0.2
 collision:
+  # Ours: the hole potential uses the ellipsoid degrees of the normal rectangles (Table A.11: (2, 4, 6),
+  # weights (1, 1, 3)) instead of the step-obstacle ones ((2, 4), (1, 1)). For a 1 m x 0.2 m hole with
+  # the 0.15 tolerance, (2, 4) leaves the hole's corners almost free: the potential is 0.02 at a corner
+  # and 0.17 at 1 cm inside the long edge 3 cm from the end (0.33 and 0.56 with (2, 4, 6)); the strip
+  # centres between holes stay at 0 either way. The tracking-caused contacts were there: feet 0-2 cm
+  # inside a hole corner at the entry, the reference foot 1-3 cm outside. Measured (2-core CPU, delay
+  # 15, the 284 M-step policy, seeds 0-3): foot-in-hole steps 49, 36, 89, 88 with (2, 4) and 3, 3, 4, 4
+  # crossings; 0, 71, 36, 0 with (2, 4, 6) and 4 crossings in each run.
+  step_obs_rect_ells_expos: [2, 4, 6]
+  step_obs_rect_ells_weights: [1.0, 1.0, 3.0]
   knee_offset: [-0.2, 0.0]
 mpc:
   duration_s: 45.0

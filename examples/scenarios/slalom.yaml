@@ -32,7 +32,8 @@ obstacles:
 # goal below (delay 15): 2e4 / 2e4 reached 5.0 of the 6 goals in 45 s on average over 14 H100 seeds
 # (bench/results/h100-sweep-*.md), the table's weights 4.0 over 4. With the 24.7 M-step policy, on the
 # 2-core CPU, seeds 0-3: 4e4 / 4e4 reached 6, 7, 7, 6 goals (the sequence wraps) with 0, 0, 0, 1 collision
-# events; 2e4 / 2e4 reached 5 and 6 (seeds 0, 1) with 8 and 0. The 45 s leave little slack: the shortest
+# events; 2e4 / 2e4 reached 5 and 6 (seeds 0, 1) with 8 and 0. With the 284 M-step policy (shipped), 4e4 / 4e4
+# reached 5, 6, 6, 6 goals with 0, 0, 0, 2 collision events. The 45 s leave little slack: the shortest
 # path through the six goals is 12.6 m (>= 0.26 m/s needed, the dataset's commands reach 0.35 m/s).
 # obs_rect_tol 0.25 leaves less free width in the 0.75 m gaps than the body points need (0.25 m vs
 # 0.32 m): over 4 CPU seeds it reached 4.5 goals, and in one run the robot went back and forth in a gap.
