@@ -44,7 +44,8 @@ collision:
   # centres between holes stay at 0 either way. The tracking-caused contacts were there: feet 0-2 cm
   # inside a hole corner at the entry, the reference foot 1-3 cm outside. Measured (2-core CPU, delay
   # 15, the 284 M-step policy, seeds 0-3): foot-in-hole steps 49, 36, 89, 88 with (2, 4) and 3, 3, 4, 4
-  # crossings; 0, 71, 36, 0 with (2, 4, 6) and 4 crossings in each run.
+  # crossings; 0, 71, 36, 0 with (2, 4, 6) and 4 crossings in each run; with (2, 4, 6) and step_obs_rect_tol
+  # 0.2: 0, 84, 0, 51 and 4, 4, 3, 3 crossings (more steps per crossing, so the tolerance stays 0.15).
   step_obs_rect_ells_expos: [2, 4, 6]
   step_obs_rect_ells_weights: [1.0, 1.0, 3.0]
   knee_offset: [-0.2, 0.0]
