@@ -58,16 +58,20 @@ def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manif
             rp.create_dataset(f, data=np.asarray([getattr(x, f) for x in reps], np.float32), compression="gzip")
         s = h.create_group("scene")
         s.create_dataset("goals", data=np.asarray(out.scene.goals, np.float64).reshape(-1, 2))
-        s.attrs["obstacles"] = json.dumps([dataclasses.asdict(o) | {"type": type(o).__name__} for o in out.scene.obstacles])
-        s.attrs["step_obstacles"] = json.dumps(
-            [dataclasses.asdict(o) | {"type": type(o).__name__} for o in out.scene.step_obstacles])
+        s.attrs["obstacles"] = _shapes_json(out.scene.obstacles)
+        s.attrs["step_obstacles"] = _shapes_json(out.scene.step_obstacles)
         artifact.save_json_attr(h, "scenario", scenario_raw)
         h.attrs["mode"] = out.metrics["mode"]
     return Path(path)
 
 
+def _shapes_json(shapes) -> str:
+    """Circle / Rect tuple -> JSON [{type, fields...}] (the /scene obstacle attrs)."""
+    return json.dumps([dataclasses.asdict(o) | {"type": type(o).__name__} for o in shapes])
+
+
 def _shapes(text: str) -> tuple:
-    """The inverse of the JSON written for /scene obstacles: [{type, fields...}] -> Circle / Rect tuple."""
+    """The inverse of :func:`_shapes_json`."""
     kinds = {"Circle": Circle, "Rect": Rect}
     return tuple(kinds[d.pop("type")](**d) for d in json.loads(text))
 
