@@ -38,7 +38,7 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     planner = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
     start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
     task = build_task(sc, cfg, T)
-    res = planner.plan(start, task, jax.random.PRNGKey(0))
+    res, _ = planner.plan(start, task, jax.random.PRNGKey(0))
     assert planner.num_compilations == 1
 
     # the returned best sample is the best final sample and its reward is what the rewards say
@@ -58,7 +58,7 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
                                                   "step_obstacles": task.step_obstacles.capacity}).replace(weights=weights)
     task2 = task2.replace(obstacles=task2.obstacles.replace(rect_center=task2.obstacles.rect_center + 0.3))
     start2, _ = make_start("standing", (0.5, -0.2), 1.0)
-    r2 = planner.plan(start2, task2, jax.random.PRNGKey(7))
+    r2, _ = planner.plan(start2, task2, jax.random.PRNGKey(7))
     planner.plan(start, task.replace(old_ref_mask=np.ones(T, np.float32)), jax.random.PRNGKey(1))
     assert planner.num_compilations == 1
     assert np.linalg.norm(r2.best_abs.base_pos[0, :2] - np.array([0.5, -0.2])) < 0.2  # plans from the new start
@@ -158,6 +158,8 @@ def test_mpc_reference_alignment():
     ref, valid = align_old_reference(old, 3, T)
     np.testing.assert_array_equal(ref.base_pos[:, 0], [3, 4, 5, 6, 7, 7])
     np.testing.assert_array_equal(valid, [1, 1, 1, 1, 1, 0])
-    np.testing.assert_array_equal(delay_mask(T, 4, valid), [0, 0, 0, 1, 0, 0])
+    # the expected-delay window: new-plan steps 0..delay, only where the old plan is valid
+    np.testing.assert_array_equal(delay_mask(T, 4, valid), [1, 1, 1, 1, 1, 0])
     np.testing.assert_array_equal(delay_mask(T, 0), [1, 0, 0, 0, 0, 0])
-    np.testing.assert_array_equal(delay_mask(T, 9, valid), [0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(delay_mask(T, 2, valid), [1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(delay_mask(T, 9, valid), [1, 1, 1, 1, 1, 0])

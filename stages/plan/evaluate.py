@@ -45,8 +45,8 @@ def evaluate(cfg: dict[str, Any], model: Any, scenario: Scenario, *, starts: int
             for s in range(seeds):
                 key = jax.random.PRNGKey(cfg["seed"] + 1000 * s)
                 compile_s = planner.compile(start, task, key)
-                res = planner.plan(start, task, key)
-                m = plan_metrics(res, sc_ij, start, cfg, first_step(model, planner, res, start), planner.last_seconds, compile_s)
+                res, seconds = planner.plan(start, task, key)
+                m = plan_metrics(res, sc_ij, start, cfg, first_step(model, planner, res, start), seconds, compile_s)
                 comp_terms = planner.terms(res.component_z, start, task)
                 terms = {k: np.asarray(v) for k, v in res.trace["best_aux"].items()}
                 runs.append({
@@ -54,7 +54,7 @@ def evaluate(cfg: dict[str, Any], model: Any, scenario: Scenario, *, starts: int
                     "goal_mid": sc_ij.goal_mid, "seed": s, **m,
                     "common_reward": sum(terms[k] for k in COMMON_TERMS),
                     "final_common_reward": m["common_reward"],
-                    "time_s": np.arange(1, cfg["iterations"] + 1) * (planner.last_seconds / cfg["iterations"]),
+                    "time_s": np.arange(1, cfg["iterations"] + 1) * (seconds / cfg["iterations"]),
                     "component_common_reward": sum(np.asarray(comp_terms[k]) for k in COMMON_TERMS),
                 })
                 if progress is not None:

@@ -8,11 +8,13 @@ change (e.g. a scenario with more obstacles than the padded capacity)::
     planner = Planner(model, PlannerSpec(horizon_steps=100, iterations=70))
     task = build_task(scenario, config, planner.horizon_steps)   # padded obstacle arrays, goals, weights
     result, seconds = planner(start, task, jax.random.PRNGKey(0))   # device arrays, wall seconds
-    # MPC replan: new start, next goal, the old plan to match at the expected delay (no recompile)
+    # MPC replan: new start, next goal, the old plan to match over the expected delay (no recompile)
     ref, valid = align_old_reference(old_plan_abs, elapsed_steps, planner.horizon_steps)
     task = task.replace(goal_end=np.float32(next_goal), old_ref=ref,
                         old_ref_mask=delay_mask(planner.horizon_steps, delay_steps, valid))
-    result = planner.plan(new_start, task, key)          # numpy PlanResult; planner.last_seconds
+    result, seconds = planner.plan(new_start, task, key)            # numpy PlanResult
+    # warm start: component 0 begins at a given mean (e.g. the previous plan moved to the new start)
+    result, seconds = planner.plan(new_start, task, key, warm=WarmStart(mean, std))
 
 The result holds the decoded best sample of the final iteration (Algorithm 2, line 9: the samples the
 last iteration drew and scored), the best of those per component, a few samples of the final mixture
@@ -36,7 +38,6 @@ from stages.plan.rewards import (
     DEFAULT_BASE_POINTS,
     DEFAULT_KNEE_OFFSET,
     DEFAULT_TOLERANCES,
-    DEFAULT_WEIGHTS,
     REWARD_NAMES,
     RewardStatic,
     Task,
@@ -62,7 +63,15 @@ class PlannerSpec:
     prior_scale: float = 1.0
     gmmvi: gmmvi.Config = gmmvi.Config()
     reward: RewardStatic = RewardStatic()
-    progress_every: int = 0  # > 0: report (iteration, best log density) to Planner.progress_sink
+    progress_every: int = 0  # > 0: report (iteration, best log density) to the Planner's ``progress``
+
+
+class WarmStart(NamedTuple):
+    """A GMM start from a known solution: component 0 at ``mean`` [D] with standard deviation ``std``
+    [] in every dimension; the other components are drawn from the prior as in a cold start."""
+
+    mean: Any
+    std: Any
 
 
 class PlanResult(NamedTuple):
@@ -94,9 +103,11 @@ def _crop(d: Decoded, T: int) -> Decoded:
 
 
 class Planner:
-    """Callable planner for one latent model and :class:`PlannerSpec`; see the module docstring."""
+    """Callable planner for one latent model and :class:`PlannerSpec`; see the module docstring.
 
-    def __init__(self, model: Any, spec: PlannerSpec):
+    ``progress``: callable(iteration, best_log_density), called every ``spec.progress_every`` iterations."""
+
+    def __init__(self, model: Any, spec: PlannerSpec, progress: Any = None):
         self.model = model
         self.spec = spec
         self.horizon_steps = int(spec.horizon_steps)
@@ -105,12 +116,13 @@ class Planner:
         self.compile_seconds: list[float] = []
         self._compiled: dict[Any, Any] = {}
         self._jitted = jax.jit(self._impl)
+        self._progress = progress
         self.decode_jit = jax.jit(self.decode)
-        self.progress_sink = None  # callable(iteration, best_log_density), used if spec.progress_every > 0
+        self._terms_fn = jax.jit(jax.vmap(lambda z, s, t: self.log_density(s, t, z)[1], in_axes=(0, None, None)))
 
     def _on_iteration(self, i: Any, value: Any) -> None:
-        if self.progress_sink is not None:
-            self.progress_sink(int(i), float(value))
+        if self._progress is not None:
+            self._progress(int(i), float(value))
 
     # -- the compiled function ---------------------------------------------------------------
 
@@ -121,13 +133,17 @@ class Planner:
         """log p~(z) = sum_k w_k r_k(decode(z)) and the weighted terms (Algorithm 2, lines 4-5)."""
         return total_reward(self.decode(z, start), start, task, self.spec.reward)
 
-    def _impl(self, start: StartState, task: Task, key: Any) -> PlanResult:
+    def _impl(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> PlanResult:
         self.trace_count += 1  # runs only while tracing: counts compilations
         sp = self.spec
         K, D = sp.num_components, self.dim
         k_init, k_fit, k_plot = jax.random.split(key, 3)
         gmm = gmmvi.init(k_init, K, D, prior_mean=sp.prior_mean, prior_scale=sp.prior_scale,
                          init_std=sp.init_std, diagonal=sp.diagonal)
+        if warm is not None:
+            std0 = jnp.broadcast_to(warm.std, (D,))
+            gmm = gmm.replace(means=gmm.means.at[0].set(warm.mean),
+                              chols=gmm.chols.at[0].set(std0 if sp.diagonal else jnp.diag(std0)))
 
         def ld(z):
             return self.log_density(start, task, z)
@@ -154,17 +170,19 @@ class Planner:
     # -- calling ------------------------------------------------------------------------------
 
     @staticmethod
-    def _prepare(start: StartState, task: Task, key: Any) -> tuple:
-        return _f32(StartState(*start)), _f32(task), jax.device_put(np.asarray(key, np.uint32))
+    def _prepare(start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple:
+        args = (_f32(StartState(*start)), _f32(task), jax.device_put(np.asarray(key, np.uint32)))
+        return args if warm is None else (*args, _f32(WarmStart(*warm)))
 
     @staticmethod
     def _signature(args: tuple) -> Any:
         leaves, tree = jax.tree.flatten(args)
         return tree, tuple((a.shape, str(a.dtype)) for a in leaves)
 
-    def compile(self, start: StartState, task: Task, key: Any) -> float:
-        """Compile for these input shapes (no-op if done); returns the seconds it took (0 if cached)."""
-        args = self._prepare(start, task, key)
+    def compile(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> float:
+        """Compile for these input shapes (no-op if done); returns the seconds it took (0 if cached).
+        Cold and warm-started calls are two compilations."""
+        args = self._prepare(start, task, key, warm)
         sig = self._signature(args)
         if sig in self._compiled:
             return 0.0
@@ -174,19 +192,19 @@ class Planner:
         self.compile_seconds.append(dt)
         return dt
 
-    def __call__(self, start: StartState, task: Task, key: Any) -> tuple[PlanResult, float]:
+    def __call__(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple[PlanResult, float]:
         """Run one optimisation (compiling first if needed). Returns (device result, seconds from the
         host inputs to the result on the device, compilation excluded)."""
-        self.compile(start, task, key)
+        self.compile(start, task, key, warm)
         t0 = time.perf_counter()
-        args = self._prepare(start, task, key)
+        args = self._prepare(start, task, key, warm)
         out = jax.block_until_ready(self._compiled[self._signature(args)](*args))
         return out, time.perf_counter() - t0
 
-    def plan(self, start: StartState, task: Task, key: Any) -> PlanResult:
-        """Like ``__call__`` but returns numpy arrays (and records ``last_seconds``)."""
-        out, self.last_seconds = self(start, task, key)
-        return jax.device_get(out)
+    def plan(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple[PlanResult, float]:
+        """Like ``__call__`` but the result is numpy arrays: (result, seconds)."""
+        out, seconds = self(start, task, key, warm)
+        return jax.device_get(out), seconds
 
     @property
     def num_compilations(self) -> int:
@@ -194,8 +212,6 @@ class Planner:
 
     def terms(self, zs: Any, start: StartState, task: Task) -> dict[str, np.ndarray]:
         """Weighted reward terms of a batch of samples zs [B, D] (numpy dict of [B] arrays)."""
-        if not hasattr(self, "_terms_fn"):
-            self._terms_fn = jax.jit(jax.vmap(lambda z, s, t: self.log_density(s, t, z)[1], in_axes=(0, None, None)))
         s, t, _ = self._prepare(start, task, jnp.zeros(2, jnp.uint32))
         return jax.device_get(self._terms_fn(jnp.asarray(zs, jnp.float32), s, t))
 
@@ -240,10 +256,6 @@ def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: d
     )
 
 
-def default_weights() -> dict[str, float]:
-    return dict(DEFAULT_WEIGHTS)
-
-
 # ----------------------------------------------------------------------------------------------
 # MPC helpers (3.4.6): the old reference for the match-old-reference reward
 # ----------------------------------------------------------------------------------------------
@@ -264,8 +276,7 @@ def align_old_reference(old_abs: AbsTrajectory, elapsed_steps: int, T: int) -> t
 
 
 def delay_mask(T: int, delay_steps: int, valid: np.ndarray | None = None) -> np.ndarray:
-    """Compare only the step at the expected optimisation delay (the step the new plan will be
-    applied from): index max(delay - 1, 0)."""
-    m = np.zeros(T, np.float32)
-    m[min(max(int(delay_steps) - 1, 0), T - 1)] = 1.0
+    """The steps the match-old-reference reward compares: the expected delay window, new-plan steps
+    0..delay (the old reference plays until the new plan is applied at step ``delay``), times ``valid``."""
+    m = (np.arange(T) <= int(delay_steps)).astype(np.float32)
     return m if valid is None else m * np.asarray(valid, np.float32)

@@ -264,8 +264,8 @@ def run(config: dict[str, Any], inputs: dict[str, Any], *, key: Any = None, plan
         progress: Any = None) -> PlanOutput:
     """Plan once. inputs: model (a LatentModel), scenario (Scenario), start (StartState).
 
-    ``planner``: reuse a compiled planner (must match the config's static settings). ``progress``: a
-    callable(iteration, best_log_density) for progress reports.
+    ``planner``: reuse a compiled planner (must match the config's static settings; its own progress
+    callback is used). ``progress``: a callable(iteration, best_log_density) for progress reports.
     """
     import jax
 
@@ -273,14 +273,13 @@ def run(config: dict[str, Any], inputs: dict[str, Any], *, key: Any = None, plan
     T = horizon_steps(config, model.dt)
     if planner is None:
         every = max(1, config["iterations"] // 20) if progress is not None else 0
-        planner = Planner(model, planner_spec(config, model.kind, T, every))
-    planner.progress_sink = progress
+        planner = Planner(model, planner_spec(config, model.kind, T, every), progress=progress)
     task = build_task(sc, config, T)
     key = jax.random.PRNGKey(config["seed"]) if key is None else key
     compile_s = planner.compile(start, task, key)
-    res = planner.plan(start, task, key)
+    res, seconds = planner.plan(start, task, key)
     first = first_step(model, planner, res, start)
-    metrics = plan_metrics(res, sc, start, config, first, planner.last_seconds, compile_s)
+    metrics = plan_metrics(res, sc, start, config, first, seconds, compile_s)
     return PlanOutput(res, metrics, config, sc, start, first, planner)
 
 

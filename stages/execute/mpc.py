@@ -1,0 +1,253 @@
+"""Closed-loop MPC (thesis 3.4.6, 4.4) as a small state machine: :class:`MpcState` and :func:`mpc_step`.
+
+One call of :func:`mpc_step` is one 50 Hz control step of the loop::
+
+    state = MpcState(next_replan=R, ...)            # after the first plan is applied at step 0
+    while not mpc_done(state, total_steps):
+        mpc_step(state, sim, driver, settings)
+
+Per step: (1) if no optimisation is in flight and the step has come (every ``replan_steps`` steps,
+or at once after a goal was reached with ``replan_on_goal``), one starts from the current state (the
+last 3 executed steps) for the active goal, with the old reference over the expected-delay window
+for the match-old-reference reward; (2) if an optimisation in flight is ready at this step, its plan
+becomes the policy's reference from its own step d = (this step - the step it started from), so the
+robot keeps following the old reference while the optimisation "runs"; (3) the simulation advances
+one control step.
+
+When an optimisation is ready is the driver's business (:class:`SimulatedDelay`: a fixed number of
+steps, or the measured planning time rounded up to control steps, the plan itself computed at once;
+:class:`RealtimeDriver` in :mod:`stages.execute.realtime`: the planner runs beside a wall-clock
+simulation and the plan is applied at the first control step after it is done). The planner is
+anything with ``plan(request) -> (result, seconds)`` (:class:`stages.execute.planning.MpcPlanner`,
+or a fake in the tests); the simulation anything like :class:`stages.execute.run.Sim`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from stages.execute import metrics
+from stages.execute.run import ExecuteOutput, Replan, Sim, compute_metrics, reference_from_plan, replan_jump, scene_from_scenario, start_qpos
+from stages.plan.planner import align_old_reference, delay_mask
+from stages.robot.constants import CONTROL_DT
+from stages.robot.representation import AbsTrajectory
+from stages.robot.rotations import quat_to_rpy
+from stages.vae.api import StartState, start_state_from_abs
+
+
+@dataclasses.dataclass(frozen=True)
+class MpcSettings:
+    """Static loop settings. delay_mode: fixed | auto (simulated) | realtime."""
+
+    horizon_steps: int
+    replan_steps: int = 50
+    delay: int = 15
+    delay_mode: str = "fixed"
+    match_old_ref: bool = True
+    replan_on_goal: bool = False
+
+
+class PlanRequest(NamedTuple):
+    """What one MPC optimisation gets. ``previous``/``elapsed``: the plan being executed and the
+    control steps since the state it started from (for warm starts); None/0 for the first plan."""
+
+    start: StartState
+    goal: Any  # (x, y) or None
+    old_ref: AbsTrajectory | None
+    old_mask: np.ndarray | None
+    step: int
+    previous: Any
+    elapsed: int
+
+
+@dataclasses.dataclass
+class Pending:
+    """An optimisation in flight: started from the state at control step ``started``."""
+
+    request: PlanRequest
+    started: int
+    goal_index: int
+    handle: Any = None  # driver data (the plan and its seconds, or a future)
+    ready_step: int | None = None  # simulated delays: the step at which it is applied
+
+
+@dataclasses.dataclass
+class MpcState:
+    """Everything the loop carries between control steps."""
+
+    next_replan: int
+    last_delay: int = 0
+    step: int = 0
+    fell: bool = False
+    pending: Pending | None = None
+    current: Any = None  # the plan result being executed
+    current_start: int = 0  # the control step its start state was taken at
+    replans: list[Replan] = dataclasses.field(default_factory=list)
+    missed: int = 0  # replan slots that passed while an optimisation was still running
+
+
+def mpc_done(state: MpcState, total_steps: int) -> bool:
+    return state.fell or state.step >= total_steps
+
+
+def _history(sim: Any, n: int = 3) -> AbsTrajectory:
+    """The last n executed steps as an absolute trajectory (pads by repeating the first step)."""
+    log = sim.log
+    k = len(log.base_pos)
+    idx = [max(0, k - n + i) for i in range(n)]
+    return AbsTrajectory(np.asarray([log.base_pos[i] for i in idx], float), np.asarray([log.base_rpy[i] for i in idx], float),
+                         np.asarray([log.feet_pos[i] for i in idx], float), np.asarray([log.contact[i] for i in idx], float))
+
+
+def old_reference(runner: Any, horizon_steps: int) -> AbsTrajectory:
+    """The reference the policy follows now, aligned with a plan that starts at the current step:
+    step k of the result is the reference step one after the current one plus k."""
+    ref = runner.reference
+    old = AbsTrajectory(np.asarray(ref.base_pos)[1:], quat_to_rpy(np.asarray(ref.base_quat)[1:]),
+                        np.asarray(ref.feet_pos)[1:], np.asarray(ref.contact)[1:])
+    aligned, _ = align_old_reference(old, runner.ref_t, horizon_steps)
+    return aligned
+
+
+def replan_record(pending: Pending, active_step: int, result: Any, seconds: float, warm: bool) -> Replan:
+    b = result.best_abs
+    return Replan(pending.started, active_step, active_step - pending.started, float(seconds), pending.goal_index,
+                  float(result.best_reward), np.asarray(b.base_pos), np.asarray(b.feet_pos), np.asarray(b.contact), warm)
+
+
+def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> None:
+    """Begin a replan from the current state (the old reference keeps playing)."""
+    start_now = start_state_from_abs(_history(sim))
+    old, mask = None, None
+    if settings.match_old_ref:
+        old = old_reference(sim.runner, settings.horizon_steps)
+        mask = delay_mask(settings.horizon_steps, state.last_delay)
+    goals = sim.scene.goals
+    goal = tuple(goals[sim.goal_index]) if goals else None
+    req = PlanRequest(start_now, goal, old, mask, state.step, state.current, state.step - state.current_start)
+    state.pending = Pending(req, state.step, sim.goal_index)
+    driver.start(state.pending, state)
+
+
+def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: bool) -> None:
+    """The pending plan becomes the policy's reference from its step d = now - started."""
+    p = state.pending
+    d = state.step - p.started
+    sim.plan_index += 1
+    sim.runner.set_reference(reference_from_plan(p.request.start, result.best_abs), d)
+    state.replans.append(replan_record(p, state.step, result, seconds, warm))
+    state.last_delay = d
+    state.current, state.current_start = result, p.started
+    state.pending = None
+
+
+def _apply_if_ready(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> None:
+    if state.pending is None:
+        return
+    ready = driver.poll(state.pending, state)
+    if ready is not None:
+        started = state.pending.started
+        state.missed += max(0, (state.step - started - 1) // settings.replan_steps)  # slots that passed meanwhile
+        apply_plan(state, sim, *ready)
+        state.next_replan = started + settings.replan_steps
+
+
+def mpc_step(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> None:
+    """One control step of the MPC loop (see the module docstring)."""
+    driver.tick(state)
+    _apply_if_ready(state, sim, driver, settings)
+    if state.pending is None and state.step >= state.next_replan:
+        start_optimisation(state, sim, driver, settings)
+        _apply_if_ready(state, sim, driver, settings)  # a zero delay applies at once
+    goal_before = sim.goal_index
+    info = sim.step()
+    state.step += 1
+    state.fell = bool(info.fell)
+    if (settings.replan_on_goal and state.pending is None and sim.goal_index != goal_before
+            and state.next_replan > state.step):
+        state.next_replan = state.step  # the running plan ends at the goal just reached: plan for the next one now
+
+
+class SimulatedDelay:
+    """The optimisation runs to completion when it starts; its plan is applied ``delay`` control steps
+    later (``auto``: the measured planning time rounded up to control steps), at most replan_steps - 1."""
+
+    def __init__(self, planner: Any, settings: MpcSettings):
+        self.planner = planner
+        self.settings = settings
+
+    def tick(self, state: MpcState) -> None:
+        pass
+
+    def start(self, pending: Pending, state: MpcState) -> None:
+        result, seconds, warm = self.planner.plan(pending.request)
+        s = self.settings
+        d = int(math.ceil(seconds / CONTROL_DT)) if s.delay_mode == "auto" else int(s.delay)
+        d = min(d, s.replan_steps - 1)
+        pending.handle = (result, seconds, warm)
+        pending.ready_step = pending.started + d
+
+    def poll(self, pending: Pending, state: MpcState) -> tuple | None:
+        return pending.handle if state.step >= pending.ready_step else None
+
+
+def delay_stats(replans: list[Replan]) -> dict[str, Any]:
+    """Mean / p95 / max delay (control steps) over the replans after the first plan."""
+    d = np.asarray([r.delay_steps for r in replans[1:]], float)
+    if d.size == 0:
+        return {"mean_delay_steps": 0.0, "p95_delay_steps": 0.0, "max_delay_steps": 0}
+    return {"mean_delay_steps": float(d.mean()), "p95_delay_steps": float(np.percentile(d, 95)),
+            "max_delay_steps": int(d.max())}
+
+
+def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, settings: MpcSettings, cfg: dict[str, Any], *,
+            joint_pos0: np.ndarray | None = None, driver: Any = None, progress: Any = None) -> ExecuteOutput:
+    """Closed-loop MPC for ``cfg["duration_s"]`` seconds from ``start``. ``planner``: an
+    :class:`stages.execute.planning.MpcPlanner` (or anything with ``compile``/``plan``); ``driver``: when
+    plans are applied (default :class:`SimulatedDelay`)."""
+    scene = scene_from_scenario(scenario)
+    sim = Sim(policy, scene, cfg, scenario.reach_tolerance)
+    total_steps = int(round(float(cfg["duration_s"]) / CONTROL_DT))
+    goal0 = tuple(scene.goals[0]) if scene.goals else None
+    planner.compile(start, goal0)  # outside the timed loop
+    # the first plan: the robot stands at the start while it is computed (no delay)
+    first = Pending(PlanRequest(start, goal0, None, None, 0, None, 0), 0, 0)
+    res, secs, warm = planner.plan(first.request)
+    sim.reset(reference_from_plan(start, res.best_abs, joint_pos0), start_qpos(start, joint_pos0))
+    state = MpcState(next_replan=settings.replan_steps, last_delay=0 if settings.delay_mode != "fixed" else settings.delay,
+                     current=res, current_start=0)
+    state.replans.append(replan_record(first, 0, res, secs, warm))
+    driver = driver or SimulatedDelay(planner, settings)
+    bar = progress.task("execute (MPC)", total=total_steps * CONTROL_DT) if progress else None
+    t0 = time.perf_counter()
+    if hasattr(driver, "begin"):
+        driver.begin(state)
+    try:
+        while not mpc_done(state, total_steps):
+            mpc_step(state, sim, driver, settings)
+            if bar:
+                bar.update(state.step * CONTROL_DT, info=f"goals {sim.goals_reached} replans {len(state.replans)}")
+    finally:
+        if hasattr(driver, "close"):
+            driver.close()
+    wall = time.perf_counter() - t0
+    log = sim.log.arrays()
+    out = compute_metrics(log, state.replans, scene, "mpc", wall, sim.goals_reached, scenario.name)
+    err = metrics.tracking_errors(log["base_pos"], log["base_quat"], log["feet_pos"], log["ref_base_pos"],
+                                  log["ref_base_rpy"], log["ref_feet_pos"])
+    out["replan_jump_base_pos_m"] = replan_jump(err["base_pos_err_m"], state.replans)
+    out["replan_jump_feet_m"] = replan_jump(err["feet_err_m"], state.replans)
+    out.update(delay_stats(state.replans))
+    out["delay"] = settings.delay_mode if settings.delay_mode != "fixed" else int(settings.delay)
+    out["match_old_ref"] = bool(settings.match_old_ref)
+    out["replan_on_goal"] = bool(settings.replan_on_goal)
+    out["warm_replans"] = int(sum(r.warm for r in state.replans))
+    out["missed_replans"] = int(state.missed)
+    if hasattr(driver, "stats"):
+        out.update(driver.stats())
+    return ExecuteOutput(log, state.replans, out, scene, cfg, sim.model)

@@ -1,0 +1,126 @@
+"""The planner as the MPC loop uses it: one compiled :class:`Planner` per setting, tasks cached per goal,
+and warm-started replans.
+
+Warm start (ours; sampling MPC such as MPPI or DIAL-MPC shifts its last solution the same way): a
+replan that starts ``elapsed`` control steps after the plan being executed begins the GMM from that
+plan moved to the new start. The rest of the old plan (its steps elapsed.. on) is encoded with the
+autoregressive VAE's encoder from the *new* start's context into the first latents; the latents past
+the old plan's end repeat its last latent. That vector is the mean of component 0, whose standard
+deviation is ``warm_std`` (wider than the final GMM's); the other components are drawn from the
+prior as in a cold start, so the optimisation can still leave the old solution. A warm replan runs
+``warm_iterations`` GMMVI iterations instead of ``iterations``. The first plan is always cold, as is
+every plan of a model without an encoder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from stages.plan.planner import Planner, WarmStart, build_task
+from stages.plan.stage import horizon_steps, planner_spec
+from stages.vae.api import StartState
+
+#: compiled planners of this process, by (model, spec): runs in one process (``gmmloco eval`` workers)
+#: compile each planner once
+_PLANNERS: dict[tuple[int, Any], Planner] = {}
+
+
+def cached_planner(model: Any, spec: Any) -> Planner:
+    key = (id(model), spec)
+    if key not in _PLANNERS:
+        _PLANNERS[key] = Planner(model, spec)
+    return _PLANNERS[key]
+
+
+class MpcPlanner:
+    """``plan(request) -> (PlanResult numpy, seconds, warm)`` for :func:`stages.execute.mpc.mpc_step`.
+
+    ``key``: the PRNG key; every plan uses the next split of it. ``seconds`` is the wall time of the
+    whole replan (task, warm start, optimisation, results back on the host)."""
+
+    def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
+                 warm_start: bool = False, warm_iterations: int = 10, warm_std: float = 0.5):
+        self.model = model
+        self.key = key
+        self.scenario = scenario
+        self.cfg = plan_cfg
+        T = horizon_steps(plan_cfg, model.dt)
+        self.horizon_steps = T
+        spec = planner_spec(plan_cfg, model.kind, T)
+        self.cold = cached_planner(model, spec)
+        self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
+        self.warm_std = float(warm_std)
+        self.warm = cached_planner(model, dataclasses.replace(spec, iterations=int(warm_iterations))) if self.warm_start else None
+        if self.warm_start:
+            n = model.steps_per_latent
+            self._enc_windows = max(0, (T - int(replan_steps)) // n)
+            self._latents = model.num_latents(T)
+            self._encode = jax.jit(self._warm_mean)
+        self._tasks: dict[Any, Any] = {}
+
+    # -- tasks ----------------------------------------------------------------------------------
+
+    def task(self, goal: Any, old_ref: Any = None, old_mask: Any = None) -> Any:
+        """The runtime task for a goal (geodesic field and obstacle arrays computed once per goal), with
+        this replan's old reference."""
+        key = None if goal is None else (float(goal[0]), float(goal[1]))
+        if key not in self._tasks:
+            sc = self.scenario if goal is None else self.scenario.with_goals(end=goal, mid=None, end_yaw=None)
+            self._tasks[key] = build_task(sc, self.cfg, self.horizon_steps)
+        base = self._tasks[key]
+        if old_ref is None:
+            return base
+        f = np.float32
+        return base.replace(old_ref=type(base.old_ref)(*(np.asarray(a, f) for a in old_ref)),
+                            old_ref_mask=np.asarray(old_mask, f))
+
+    # -- warm start -----------------------------------------------------------------------------
+
+    def _warm_mean(self, rel_head: Any, context: Any, last_latent: Any) -> Any:
+        z_head = self.model.encode(rel_head, context=context) if self._enc_windows else jnp.zeros((0,), jnp.float32)
+        tail = jnp.tile(last_latent, self._latents - self._enc_windows)
+        return jnp.concatenate([z_head, tail])
+
+    def warm_init(self, request: Any) -> WarmStart | None:
+        prev = request.previous
+        if not self.warm_start or prev is None:
+            return None
+        n = self.model.steps_per_latent
+        rel = np.asarray(prev.best_rel, np.float32)
+        need = self._enc_windows * n
+        idx = np.clip(int(request.elapsed) + np.arange(need), 0, rel.shape[0] - 1)
+        last = np.asarray(prev.best_z, np.float32).reshape(-1, self.model.latent_dim)[-1]
+        mean = self._encode(jnp.asarray(rel[idx]), jnp.asarray(request.start.context, jnp.float32), jnp.asarray(last))
+        return WarmStart(mean=np.asarray(mean, np.float32), std=np.float32(self.warm_std))
+
+    # -- planning -------------------------------------------------------------------------------
+
+    def compile(self, start: StartState, goal: Any) -> float:
+        """Compile the cold (and warm) planner before the timed loop; returns the seconds it took."""
+        task, key = self.task(goal), self.key
+        secs = self.cold.compile(start, task, key)
+        if self.warm is not None:
+            dummy = WarmStart(np.zeros(self.warm.dim, np.float32), np.float32(self.warm_std))
+            secs += self.warm.compile(start, task, key, warm=dummy)
+            t0 = time.perf_counter()
+            self._encode(jnp.zeros((self._enc_windows * self.model.steps_per_latent, 22), jnp.float32),
+                         jnp.asarray(start.context, jnp.float32), jnp.zeros(self.model.latent_dim, jnp.float32))
+            secs += time.perf_counter() - t0
+        return secs
+
+    def plan(self, request: Any) -> tuple[Any, float, bool]:
+        self.key, key = jax.random.split(self.key)
+        t0 = time.perf_counter()
+        task = self.task(request.goal, request.old_ref, request.old_mask)
+        warm = self.warm_init(request)
+        if warm is None:
+            res, _ = self.cold.plan(request.start, task, key)
+        else:
+            res, _ = self.warm.plan(request.start, task, key, warm=warm)
+        return res, time.perf_counter() - t0, warm is not None

@@ -1,0 +1,268 @@
+"""The execute stage as a library: ``default_config()``, ``resolve_config()``, ``load_inputs()``, ``run()``.
+
+Open loop (thesis 4.3.2): plan once from the start (or take a plan artifact) and track the plan to its
+end. Closed-loop MPC (3.4.6, 4.4): plan a ``mpc.horizon_s`` horizon from the current state every
+``mpc.replan_steps`` control steps (:mod:`stages.execute.mpc`).
+
+Config precedence: defaults <- the scenario's ``mpc`` section (duration_s, replan_steps) <- ``--config``
+file <- ``--set`` <- options. One config file or ``--set`` list holds both the execute keys (below)
+and the plan keys of :func:`stages.plan.stage.default_config` (weights, tolerances, ...): a key goes
+to the execute config when its top-level name is an execute key, else to the plan config (``seed``
+goes to both). The resolved config is ``{"execute": {...}, "plan": {...}}``.
+
+Execute keys::
+
+    mode: open_loop | mpc
+    duration_s: 0          # open loop: 0 tracks the plan to its end; MPC: 0 takes the scenario's mpc.duration_s (else 10 s)
+    seed: 0                # planner and pushes
+    pushes: false          # push the robot as in training (Table A.7)
+    vae: ""                # "" = MPC: autoregressive-nocontact, open loop: the scenario's vae (else autoregressive)
+    start: standing        # or dataset:NAME:STEP
+    mpc:
+      horizon_s: 2.0       # planning horizon of every replan
+      replan_steps: 50     # control steps between replans (the scenario's mpc.replan_steps)
+      iterations: 70       # GMMVI iterations of a cold plan
+      delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed
+      delay_mode: fixed    # fixed | auto (the measured planning time) | realtime (wall-clock simulation)
+      match_old_ref: true  # the match-old-reference reward (3.4.6)
+      replan_on_goal: false
+      warm_start: true     # replans start from the previous plan (stages.execute.planning)
+      warm_iterations: 10  # GMMVI iterations of a warm replan
+      warm_std: 0.5        # standard deviation of the warm component
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from stages.config import load_file, merge, parse_set, require
+from stages.errors import ArtifactError
+from stages.execute.mpc import MpcSettings, run_mpc
+from stages.execute.planning import MpcPlanner
+from stages.execute.realtime import RealtimeDriver
+from stages.execute.run import ExecuteOutput, run_open_loop
+from stages.plan import stage as plan_stage
+from stages.plan.scenario import Scenario
+from stages.plan.start import make_start, parse_start
+from stages.robot.constants import CONTROL_DT
+from stages.shipped import DATASET, shipped, vae_path
+from stages.shipped import policy_path as resolve_policy
+from stages.vae.api import StartState
+
+MODES = ("open_loop", "mpc")
+DELAY_MODES = ("fixed", "auto", "realtime")
+#: the --vae of MPC runs when neither the config nor the scenario names one
+MPC_VAE = "autoregressive-nocontact"
+#: MPC duration when neither the config nor the scenario gives one (s)
+MPC_DURATION_S = 10.0
+
+
+def slug(text: str, fallback: str = "run") -> str:
+    """A file-name-safe form of user text (a scenario name): lower-case letters, digits, '_' and '-'."""
+    s = re.sub(r"[^a-z0-9_-]+", "_", str(text).strip().lower()).strip("_-.")
+    return s[:64] or fallback
+
+
+def default_config() -> dict[str, Any]:
+    return {
+        "mode": "open_loop",
+        "duration_s": 0.0,
+        "seed": 0,
+        "pushes": False,
+        "vae": "",
+        "start": "standing",
+        "mpc": {
+            "horizon_s": 2.0,
+            "replan_steps": 50,
+            "iterations": 70,
+            "delay": 15,
+            "delay_mode": "fixed",
+            "match_old_ref": True,
+            "replan_on_goal": False,
+            "warm_start": False,
+            "warm_iterations": 10,
+            "warm_std": 0.5,
+        },
+    }
+
+
+EXECUTE_KEYS = frozenset(default_config())
+
+
+def split_overrides(d: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Route a mapping of overrides by top-level key: (execute part, plan part); ``seed`` goes to both."""
+    ex = {k: v for k, v in d.items() if k in EXECUTE_KEYS}
+    pl = {k: v for k, v in d.items() if k not in EXECUTE_KEYS or k == "seed"}
+    return ex, pl
+
+
+def check_config(cfg: dict[str, Any]) -> None:
+    require(cfg["mode"] in MODES, f"mode must be one of {', '.join(MODES)}, got {cfg['mode']!r}")
+    require(cfg["duration_s"] >= 0, f"duration_s (--duration) must be >= 0 s, got {cfg['duration_s']}")
+    require(cfg["seed"] >= 0, f"seed must be >= 0, got {cfg['seed']}")
+    parse_start(cfg["start"])
+    m = cfg["mpc"]
+    require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")
+    require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
+    require(m["iterations"] >= 1 and m["warm_iterations"] >= 1, "mpc.iterations and mpc.warm_iterations must be >= 1")
+    require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
+    require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
+    require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
+    steps = int(round(m["horizon_s"] / CONTROL_DT))
+    require(m["replan_steps"] < steps, f"mpc.replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
+    require(m["delay_mode"] != "fixed" or m["delay"] + m["replan_steps"] < steps,
+            f"delay ({m['delay']}) + replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
+
+
+def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | Path | None = None,
+                   sets: list[str] | None = None, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """defaults <- scenario <- config file <- --set <- options (dotted keys, None skipped) for both
+    configs. The plan config takes the scenario's settings for the kind of the VAE the run plans with;
+    in MPC the execute keys mpc.horizon_s / mpc.iterations set the plan's horizon and iterations."""
+    ex_file, pl_file = split_overrides(load_file(config_file) if config_file else {})
+    ex_set, pl_set = split_overrides(parse_set(sets))
+    ex_opt, pl_opt = split_overrides(_nest(options or {}))
+    if mode is not None:
+        ex_opt["mode"] = mode
+    scen = {k: v for k, v in sc.mpc.items() if k in ("duration_s", "replan_steps")}
+    cfg = merge(default_config(), {"mpc": {"replan_steps": scen["replan_steps"]}} if "replan_steps" in scen else None)
+    for part in (ex_file, ex_set, ex_opt):
+        cfg = merge(cfg, part)
+    if cfg["mode"] == "mpc" and cfg["duration_s"] <= 0:
+        cfg["duration_s"] = float(scen.get("duration_s", MPC_DURATION_S))
+    check_config(cfg)
+    kind = vae_kind(vae_choice(cfg, sc))
+    plan_opts: dict[str, Any] = {}
+    if cfg["mode"] == "mpc":
+        plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"]}
+    pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
+    for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
+        pcfg = merge(pcfg, part)
+    if cfg["mode"] == "mpc" and not cfg["mpc"]["match_old_ref"]:
+        pcfg["weights"]["match_old_ref_abs"] = 0.0
+    plan_stage.check_config(pcfg)
+    return {"execute": cfg, "plan": pcfg}
+
+
+def _nest(options: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for dotted, value in options.items():
+        if value is None:
+            continue
+        node = out
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
+def vae_choice(cfg: dict[str, Any], sc: Scenario) -> str:
+    """The --vae name or path a run plans with."""
+    if cfg["vae"]:
+        return cfg["vae"]
+    return MPC_VAE if cfg["mode"] == "mpc" else (sc.vae or "autoregressive")
+
+
+def vae_kind(choice: str) -> str:
+    """The model kind (autoregressive | spline) of a --vae name or path, from the artifact's attributes."""
+    from stages import artifact
+
+    path, _ = vae_path(choice)
+    with artifact.open_artifact(path, "vae") as a:
+        kind = a.h5.attrs.get("model", "")
+    return kind.decode() if isinstance(kind, bytes) else str(kind)
+
+
+@dataclasses.dataclass
+class Inputs:
+    """What :func:`run` needs, loaded. ``paths``: the input artifacts by role (for the manifest)."""
+
+    scenario: Scenario
+    policy: Any
+    start: StartState
+    model: Any = None  # a LatentModel, when the run plans
+    vae_label: str = ""
+    plan: dict | None = None  # a read plan artifact (open loop, or MPC's first plan)
+    joint_pos0: np.ndarray | None = None
+    start_info: dict = dataclasses.field(default_factory=dict)
+    paths: dict[str, Path] = dataclasses.field(default_factory=dict)
+
+
+def load_inputs(sc: Scenario, cfg: dict[str, Any], *, policy: str | Path | None = None, plan: str | Path | None = None,
+                dataset: str | Path | None = None) -> Inputs:
+    """Load the policy, the VAE (when the run plans), a plan artifact and the start state."""
+    from stages.policy.store import load_policy
+    from stages.vae import load_latent_model
+
+    ex = cfg["execute"]
+    policy_file = resolve_policy(policy)
+    inp = Inputs(scenario=sc, policy=load_policy(policy_file), start=None, paths={"policy": policy_file})  # type: ignore[arg-type]
+    if plan is not None:
+        inp.plan = plan_stage.read_plan(plan)
+        inp.paths["plan"] = Path(plan)
+    if ex["mode"] == "mpc" or inp.plan is None or ex["vae"]:
+        vae_file, inp.vae_label = vae_path(vae_choice(ex, sc))
+        inp.model = load_latent_model(vae_file)
+        inp.paths["vae"] = vae_file
+        if inp.plan is not None:
+            pid, mid = inp.plan["attrs"].get("vae_model_id", ""), getattr(inp.model, "model_id", "")
+            if pid and mid and pid != mid:
+                raise ArtifactError(f"{plan} was planned with VAE {inp.plan['attrs'].get('vae_path', '?')} (model id {pid}); "
+                                    f"--vae {vae_choice(ex, sc)} is model {mid}: pass the VAE the plan was made with")
+    ds = Path(dataset) if dataset is not None else shipped(DATASET)
+    spec = ex["start"]
+    if inp.plan is not None:
+        inp.start = inp.plan["start"]
+        inp.start_info = {"start": "plan"}
+    else:
+        inp.start, inp.start_info = make_start(spec, sc.start_xy, sc.start_yaw, ds if spec != "standing" else None)
+        if spec != "standing":
+            inp.paths["dataset"] = ds
+            inp.joint_pos0 = dataset_joints(ds, spec)
+    return inp
+
+
+def dataset_joints(ds: Path, spec: str) -> np.ndarray:
+    """Joint angles of a dataset start state (so the simulated robot starts exactly there)."""
+    from stages.dataset.layout import open_dataset
+
+    _, name, step = parse_start(spec)
+    with open_dataset(ds) as d:
+        return d.load(name, ("joint_pos",))["joint_pos"][step]
+
+
+def mpc_settings(cfg: dict[str, Any], horizon_steps: int) -> MpcSettings:
+    m = cfg["execute"]["mpc"]
+    return MpcSettings(horizon_steps=horizon_steps, replan_steps=int(m["replan_steps"]), delay=int(m["delay"]),
+                       delay_mode=str(m["delay_mode"]), match_old_ref=bool(m["match_old_ref"]),
+                       replan_on_goal=bool(m["replan_on_goal"]))
+
+
+def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> ExecuteOutput:
+    """Run one execution. cfg: :func:`resolve_config`'s result; inputs: :func:`load_inputs`'s."""
+    ex, pcfg, sc = cfg["execute"], cfg["plan"], inputs.scenario
+    if ex["mode"] == "open_loop":
+        secs = 0.0
+        if inputs.plan is None:
+            res = plan_stage.run(pcfg, {"model": inputs.model, "scenario": sc, "start": inputs.start})
+            plan_abs, secs = res.result.best_abs, res.metrics["plan_seconds"]
+        else:
+            plan_abs = inputs.plan["best_abs"]
+        out = run_open_loop(inputs.policy, sc, inputs.start, plan_abs, ex, joint_pos0=inputs.joint_pos0,
+                            plan_seconds=secs, progress=progress)
+        return out
+    m = ex["mpc"]
+    planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
+                         warm_start=bool(m["warm_start"]), warm_iterations=int(m["warm_iterations"]),
+                         warm_std=float(m["warm_std"]))
+    settings = mpc_settings(cfg, planner.horizon_steps)
+    driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
+    return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,
+                   driver=driver, progress=progress)

@@ -1,0 +1,196 @@
+"""The MPC state machine (stages.execute.mpc) driven by a fake planner and a fake simulation: delay
+handling, goal switching and wrap-around, replan timing, warm-start hand-over, the real-time driver.
+No shipped artifacts, no MuJoCo."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from stages.execute.mpc import MpcSettings, MpcState, SimulatedDelay, mpc_done, mpc_step
+from stages.execute.realtime import RealtimeDriver
+from stages.plan.start import standing_history
+from stages.robot.representation import AbsTrajectory
+from stages.robot.rotations import rpy_to_quat
+
+T = 100
+
+
+def _plan(tag: float):
+    """A plan result: T standing steps; ``tag`` marks it (best_reward)."""
+    h = standing_history(T)
+    return SimpleNamespace(best_abs=AbsTrajectory(*(np.asarray(a, float) for a in h)), best_reward=tag,
+                           best_rel=np.zeros((T, 22)), best_z=np.zeros(80))
+
+
+class FakePlanner:
+    def __init__(self, seconds=0.1):
+        self.requests = []
+        self.seconds = seconds
+
+    def plan(self, request):
+        self.requests.append(request)
+        return _plan(float(len(self.requests))), self.seconds, request.previous is not None
+
+
+class FakeRunner:
+    def __init__(self):
+        self.reference = None
+        self.ref_t = 0
+        self.swaps = []  # (step, start index, tag of the plan)
+
+    def set_reference(self, ref, start_index=0):
+        self.reference, self.ref_t = ref, start_index
+
+
+class FakeSim:
+    """Steps count up; the base reaches goal i at the steps in ``reach_at``."""
+
+    def __init__(self, goals=((1.0, 0.0), (2.0, 0.0)), reach_at=(), fall_at=None):
+        self.scene = SimpleNamespace(goals=goals)
+        self.goal_index = 0
+        self.plan_index = 0
+        self.goals_reached = 0
+        self.runner = FakeRunner()
+        h = standing_history(3)
+        self.log = SimpleNamespace(base_pos=list(h.base_pos), base_rpy=list(h.base_rpy), feet_pos=list(h.feet_pos),
+                                   contact=list(h.contact))
+        self.steps = 0
+        self.reach_at = set(reach_at)
+        self.fall_at = fall_at
+
+    def step(self):
+        self.steps += 1
+        self.runner.ref_t += 1
+        if self.steps in self.reach_at:
+            self.goal_index = (self.goal_index + 1) % len(self.scene.goals)
+            self.goals_reached += 1
+        for k in ("base_pos", "base_rpy", "feet_pos", "contact"):
+            getattr(self.log, k).append(getattr(self.log, k)[-1])
+        return SimpleNamespace(fell=self.fall_at is not None and self.steps >= self.fall_at)
+
+
+def _reference(plan):
+    a = plan.best_abs
+    return SimpleNamespace(base_pos=a.base_pos, base_quat=rpy_to_quat(a.base_rpy), feet_pos=a.feet_pos, contact=a.contact,
+                           length=a.base_pos.shape[0])
+
+
+def _run(settings, steps, sim=None, planner=None, driver=None):
+    sim = sim or FakeSim()
+    planner = planner or FakePlanner()
+    first = _plan(0.0)
+    sim.runner.set_reference(_reference(first), 0)
+    state = MpcState(next_replan=settings.replan_steps, last_delay=settings.delay if settings.delay_mode == "fixed" else 0,
+                     current=first, current_start=0)
+    driver = driver or SimulatedDelay(planner, settings)
+    while not mpc_done(state, steps):
+        mpc_step(state, sim, driver, settings)
+    return state, sim, planner
+
+
+def test_fixed_delay_applies_plans_late_from_their_own_step():
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15)
+    state, sim, planner = _run(s, 200)
+    assert [r.step for r in planner.requests] == [50, 100, 150]  # one optimisation per 50 steps
+    assert [(r.step, r.active_step, r.delay_steps) for r in state.replans] == [(50, 65, 15), (100, 115, 15), (150, 165, 15)]
+    assert sim.runner.ref_t == 15 + (200 - 165)  # the last plan runs from its own step 15
+    # the match-old-reference window is the expected delay: new-plan steps 0..15
+    assert all(r.old_mask.sum() == 16 and r.old_mask[:16].all() for r in planner.requests)
+    assert sim.plan_index == 3 and state.missed == 0
+
+
+def test_auto_delay_rounds_the_measured_time_up_and_caps_it():
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=0, delay_mode="auto")
+    state, _, _ = _run(s, 120, planner=FakePlanner(seconds=0.101))  # 5.05 control steps -> 6
+    assert [r.delay_steps for r in state.replans] == [6, 6]
+    state, _, planner = _run(s, 160, planner=FakePlanner(seconds=5.0))  # longer than a replan period -> 49
+    assert [r.delay_steps for r in state.replans] == [49, 49]
+    assert [r.step for r in planner.requests] == [50, 100, 150]  # the next optimisation still starts on its slot
+
+
+def test_zero_delay_and_match_old_ref_off():
+    s = MpcSettings(horizon_steps=T, replan_steps=25, delay=0, match_old_ref=False)
+    state, _, planner = _run(s, 60)
+    assert [(r.step, r.active_step) for r in state.replans] == [(25, 25), (50, 50)]
+    assert all(r.old_ref is None and r.old_mask is None for r in planner.requests)
+
+
+def test_goal_switching_wraps_and_each_plan_gets_the_active_goal():
+    goals = ((1.0, 0.0), (2.0, 0.0), (3.0, 0.0))
+    sim = FakeSim(goals=goals, reach_at=(30, 70, 120, 160))
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15)
+    _, sim, planner = _run(s, 200, sim=sim)
+    # goal index at steps 50, 100, 150: 1 (after 30), 2 (after 70), 0 (after 120: wrapped)
+    assert [r.goal for r in planner.requests] == [goals[1], goals[2], goals[0]]
+    assert sim.goals_reached == 4
+
+
+def test_replan_on_goal_starts_an_optimisation_at_once():
+    sim = FakeSim(reach_at=(30,))
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15, replan_on_goal=True)
+    _, _, planner = _run(s, 120, sim=sim)
+    assert [r.step for r in planner.requests][:2] == [30, 80]
+    # without it the optimisation waits for its slot
+    _, _, planner = _run(MpcSettings(horizon_steps=T, replan_steps=50, delay=15), 120, sim=FakeSim(reach_at=(30,)))
+    assert [r.step for r in planner.requests] == [50, 100]
+
+
+def test_warm_start_hand_over_gets_the_executed_plan_and_elapsed_steps():
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15)
+    state, _, planner = _run(s, 170)
+    reqs = planner.requests
+    assert reqs[0].previous.best_reward == 0.0 and reqs[0].elapsed == 50  # the first plan, started at step 0
+    assert reqs[1].previous.best_reward == 1.0 and reqs[1].elapsed == 50  # the plan from step 50
+    assert [r.warm for r in state.replans] == [True, True, True]
+
+
+def test_a_fall_stops_the_loop():
+    state, sim, _ = _run(MpcSettings(horizon_steps=T, replan_steps=50, delay=15), 500, sim=FakeSim(fall_at=70))
+    assert state.fell and state.step == 70
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+
+
+class SlowFuture:
+    """Done once the fake clock passes ``ready_t``."""
+
+    def __init__(self, clock, ready_t, value):
+        self.clock, self.ready_t, self.value = clock, ready_t, value
+
+    def done(self):
+        return self.clock.t >= self.ready_t
+
+    def result(self):
+        return self.value
+
+
+@pytest.mark.parametrize("plan_s,expected_delay", [(0.05, 3), (0.31, 16), (1.31, 66)])
+def test_realtime_driver_applies_plans_when_they_are_ready(plan_s, expected_delay):
+    clock = FakeClock()
+    s = MpcSettings(horizon_steps=150, replan_steps=50, delay=0, delay_mode="realtime")
+    planner = FakePlanner(seconds=plan_s)
+    driver = RealtimeDriver(planner, s, clock=clock, sleep=clock.sleep)
+
+    def start(pending, state):  # the "thread": the result is there plan_s seconds after the start
+        value = planner.plan(pending.request)
+        pending.handle = SlowFuture(clock, clock.t + plan_s, value)
+
+    driver.start = start
+    state, _, _ = _run(s, 200, driver=driver)
+    driver.close()
+    delays = [r.delay_steps for r in state.replans]
+    assert delays[0] == expected_delay
+    assert clock.t == pytest.approx(199 * 0.02, abs=1e-6)  # paced to the wall clock
+    assert driver.late_steps == 0
+    if plan_s > 1.0:  # longer than the replan period: the next optimisation starts at once, a slot was missed
+        assert state.replans[1].step == state.replans[0].active_step and state.missed >= 1
