@@ -5,7 +5,7 @@ import pytest
 
 from stages.policy import reference
 from stages.policy.config import default_config
-from stages.policy.runner import PAD_STEPS, Runner
+from stages.policy.runner import Runner
 from stages.robot import constants as C
 from stages.robot.kinematics import feet_world_from_qpos
 
@@ -59,7 +59,6 @@ def test_reference_end_and_set_reference_keep_the_robot():
     np.testing.assert_array_equal(runner.data.qpos, qpos)
     info = runner.step()
     assert info.ref_t == 11 and not info.done
-    assert runner.bank.base_pos.shape[1] == 2 * PAD_STEPS  # padded: plans of similar length share one compile
     assert info.errors["base_xy"] == pytest.approx(abs(moving.base_pos[11, 0] - info.base_pos[0]), abs=1e-3)
 
 
@@ -89,3 +88,45 @@ def test_pushes_are_half_sine_forces_on_the_base():
     none = Runner(FixedPolicy(), model="scene", pushes=False)
     none.reset(standing_reference(T=100))
     assert max(np.linalg.norm(none.step().push_force) for _ in range(12)) == 0.0
+
+
+def test_numpy_observation_matches_the_jax_one_of_the_env():
+    """The runner's numpy observation (no JAX dispatch per step) is the env's JAX maths on the same state."""
+    import jax
+    import jax.numpy as jnp
+
+    from stages.policy.obs import policy_obs, robot_state
+    from stages.policy.rewards import tracking_errors
+    from stages.policy.runner import observe
+
+    rng = np.random.default_rng(0)
+    ref = standing_reference(T=40, x_speed=0.3)
+    bank = jax.tree.map(jnp.asarray, reference.as_bank(ref))
+    kw = dict(dt=0.02, contact_height=0.02, lookahead=3, xy_err_clip=0.2)
+
+    @jax.jit
+    def jax_obs(t, qpos, qvel, torque, prev_feet, prev_v, last):
+        robot = robot_state(qpos, qvel, torque, prev_feet, prev_v, dt=kw["dt"], contact_height=kw["contact_height"])
+        obs = policy_obs(robot, reference.window(bank, 0, t, kw["lookahead"]), last, jnp.zeros(12), jnp.zeros(30),
+                         kw["xy_err_clip"])
+        return obs, tracking_errors(robot, reference.step_at(bank, 0, t))
+
+    for t in (0, 7, 38, 39):
+        q = np.asarray(C.STANDING_QPOS, np.float32) + rng.normal(0, 0.05, 19).astype(np.float32)
+        args = (q, rng.normal(0, 0.3, 18).astype(np.float32), rng.normal(0, 5, 12).astype(np.float32),
+                feet_world_from_qpos(q).astype(np.float32), rng.normal(0, 0.1, 3).astype(np.float32),
+                rng.uniform(-1, 1, 12).astype(np.float32))
+        obs_np, _, err_np = observe(ref, t, *args, **kw)
+        obs_jx, err_jx = jax_obs(t, *args)
+        np.testing.assert_allclose(obs_np, np.asarray(obs_jx), atol=2e-5)
+        for k in err_np:
+            assert float(err_np[k]) == pytest.approx(float(err_jx[k]), abs=1e-5)
+
+
+def test_numpy_policy_matches_the_jax_policy():
+    from stages.policy.store import load_policy
+    from stages.shipped import POLICY, shipped
+
+    pol = load_policy(shipped(POLICY))
+    obs = np.random.default_rng(1).normal(0, 1, (5, pol.obs_dim)).astype(np.float32)
+    np.testing.assert_allclose(pol.act(obs), np.asarray(pol.jax_act(obs)), atol=1e-5)

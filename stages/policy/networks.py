@@ -76,3 +76,25 @@ def deterministic_action(policy_params: Any, mean: Any, std: Any, obs_state: Any
     module = MLP(layer_sizes=list(policy_hidden) + [2 * action_size], layer_norm=layer_norm)
     out = module.apply(policy_params, (obs_state - mean) / std)
     return jnp.tanh(out[..., :action_size])
+
+
+def deterministic_action_np(policy_params: Any, mean: Any, std: Any, obs_state: Any, *, layer_norm: bool = True,
+                            action_size: int = 12) -> Any:
+    """numpy twin of :func:`deterministic_action` (float32, for the CPU runner: no JAX dispatch per step).
+
+    ``policy_params``: the flax tree {"params": {"hidden_i": {"kernel", "bias"}, "layer_norm": {...}}}."""
+    import numpy as np
+
+    p = policy_params["params"]
+    n = sum(1 for k in p if k.startswith("hidden_"))
+    x = (np.asarray(obs_state, np.float32) - mean) / std
+    for i in range(n):
+        layer = p[f"hidden_{i}"]
+        x = x @ layer["kernel"] + layer["bias"]
+        if i < n - 1:
+            if i == 0 and layer_norm:  # flax LayerNorm: epsilon 1e-6, biased variance
+                mu = x.mean(-1, keepdims=True)
+                var = ((x - mu) ** 2).mean(-1, keepdims=True)
+                x = (x - mu) / np.sqrt(var + 1e-6) * p["layer_norm"]["scale"] + p["layer_norm"]["bias"]
+            x = x / (1.0 + np.exp(-x))  # swish
+    return np.tanh(x[..., :action_size])

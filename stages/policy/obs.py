@@ -1,7 +1,7 @@
 """Robot state and observations (Table A.4), one implementation for the MJX env and the CPU runner.
 
-Everything here is jax.numpy and pure, so the env calls it inside its jitted step and the CPU MuJoCo
-runner calls the same functions through ``jax.jit`` on numpy inputs.
+Everything here is pure and array-namespace generic (``xp_of``): the env calls it with JAX arrays
+inside its jitted step, the CPU MuJoCo runner with numpy arrays (no JAX dispatch per control step).
 
 Policy observation ``state`` (Table A.4a), 120 values for lookahead 3, in this order:
   base angular velocity, body frame (3, noisy) | joint angles - default pose (12, noisy) |
@@ -22,13 +22,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import jax.numpy as jnp
 from flax import struct
 
 from stages.policy.reference import Reference
 from stages.robot import constants as C
 from stages.robot.kinematics import feet_world
-from stages.robot.rotations import quat_to_matrix, rotation_error_vector
+from stages.robot.rotations import quat_to_matrix, rotation_error_vector, xp_of
 
 PROPRIO_DIM = 30
 PRIVILEGED_EXTRA_DIM = 72
@@ -74,8 +73,9 @@ def robot_state(
 ) -> RobotState:
     """Build :class:`RobotState` from MuJoCo qpos [19] / qvel [18] (free joint: world linear, body angular
     velocity), joint torques [12], the previous control step's feet [4,3] and body linear velocity [3]."""
+    xp = xp_of(qpos, qvel, torque, prev_feet, prev_linvel_body)
     pos, quat = qpos[0:3], qpos[3:7]
-    quat = quat / jnp.linalg.norm(quat)
+    quat = quat / xp.linalg.norm(quat)
     q = qpos[7:19]
     R = quat_to_matrix(quat)
     feet = feet_world(pos, quat, q)
@@ -97,14 +97,15 @@ def robot_state(
 
 def gravity_body(quat: Any) -> Any:
     """The unit gravity direction (0, 0, -1) in the body frame [3]."""
-    return quat_to_matrix(quat).T @ jnp.array([0.0, 0.0, -1.0])
+    return -quat_to_matrix(quat)[2]
 
 
 def proprio(robot: RobotState, joint_offset: Any) -> Any:
     """Clean proprioception [30]; ``joint_offset`` [12] is the encoder zero offset (0 without randomisation)."""
-    return jnp.concatenate([
+    xp = xp_of(robot.base_angvel, joint_offset)
+    return xp.concatenate([
         robot.base_angvel,
-        robot.joint_pos + joint_offset - jnp.asarray(C.DEFAULT_JOINT_POS),
+        robot.joint_pos + joint_offset - xp.asarray(C.DEFAULT_JOINT_POS),
         robot.joint_vel,
         gravity_body(robot.base_quat),
     ])
@@ -112,21 +113,23 @@ def proprio(robot: RobotState, joint_offset: Any) -> Any:
 
 def yaw_frame_xy(R: Any, v_xy: Any) -> Any:
     """Rotate a world xy vector [..., 2] into the yaw frame of the rotation matrix R [3, 3]."""
-    yaw = jnp.arctan2(R[1, 0], R[0, 0])
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    return jnp.stack([c * v_xy[..., 0] + s * v_xy[..., 1], -s * v_xy[..., 0] + c * v_xy[..., 1]], -1)
+    xp = xp_of(R, v_xy)
+    yaw = xp.arctan2(R[1, 0], R[0, 0])
+    c, s = xp.cos(yaw), xp.sin(yaw)
+    return xp.stack([c * v_xy[..., 0] + s * v_xy[..., 1], -s * v_xy[..., 0] + c * v_xy[..., 1]], -1)
 
 
 def reference_command(robot: RobotState, win: Reference, xy_err_clip: float) -> Any:
     """The reference command part of the policy observation for a window [L, ...] of reference steps."""
+    xp = xp_of(robot.base_pos, win.base_pos)
     L = win.base_pos.shape[0]
     R = robot.rotation
     z_err = win.base_pos[:, 2] - robot.base_pos[2]
-    rot_err = rotation_error_vector(jnp.broadcast_to(robot.base_quat, (L, 4)), win.base_quat)
+    rot_err = rotation_error_vector(xp.broadcast_to(robot.base_quat, (L, 4)), win.base_quat)
     xy = yaw_frame_xy(R, win.base_pos[:, :2] - robot.base_pos[:2])
-    norm = jnp.linalg.norm(xy, axis=-1, keepdims=True)
-    xy = xy * jnp.minimum(1.0, xy_err_clip / jnp.maximum(norm, 1e-9))
-    return jnp.concatenate([
+    norm = xp.linalg.norm(xy, axis=-1, keepdims=True)
+    xy = xy * xp.minimum(1.0, xy_err_clip / xp.maximum(norm, 1e-9))
+    return xp.concatenate([
         win.base_angvel.reshape(-1),
         win.base_pos[:, 2],
         z_err,
@@ -140,14 +143,16 @@ def reference_command(robot: RobotState, win: Reference, xy_err_clip: float) -> 
 def policy_obs(robot: RobotState, win: Reference, last_action: Any, joint_offset: Any, noise: Any,
                xy_err_clip: float) -> Any:
     """The policy observation ``state`` [120]; ``noise`` [30] is added to the proprioception."""
-    return jnp.concatenate([proprio(robot, joint_offset) + noise, reference_command(robot, win, xy_err_clip),
+    xp = xp_of(robot.base_pos, last_action, noise)
+    return xp.concatenate([proprio(robot, joint_offset) + noise, reference_command(robot, win, xy_err_clip),
                             last_action])
 
 
 def privileged_extra(robot: RobotState, joint_offset: Any, push_force: Any, push_phase: Any, air_time: Any) -> Any:
     """The critic-only part [72] of ``privileged_state``."""
+    xp = xp_of(robot.base_pos, push_force)
     R = robot.rotation
-    return jnp.concatenate([
+    return xp.concatenate([
         proprio(robot, joint_offset),
         R.T @ robot.base_linvel,
         robot.base_linacc,
@@ -155,6 +160,6 @@ def privileged_extra(robot: RobotState, joint_offset: Any, push_force: Any, push
         robot.feet_vel.reshape(-1),
         robot.contact,
         push_force,
-        jnp.reshape(push_phase, (1,)),
+        xp.reshape(push_phase, (1,)),
         air_time,
     ])

@@ -16,7 +16,7 @@ from flax import struct
 from stages.policy.obs import RobotState
 from stages.policy.reference import Reference
 from stages.robot import constants as C
-from stages.robot.rotations import quat_conj, quat_mul
+from stages.robot.rotations import quat_conj, quat_mul, xp_of
 
 
 @struct.dataclass
@@ -36,8 +36,9 @@ class RewardInputs:
 
 def quat_angle(q1: Any, q2: Any) -> Any:
     """Angle (rad, [0, pi]) of the rotation between two unit quaternions."""
+    xp = xp_of(q1, q2)
     d = quat_mul(quat_conj(q1), q2)
-    return 2.0 * jnp.arctan2(jnp.linalg.norm(d[..., 1:], axis=-1), jnp.abs(d[..., 0]))
+    return 2.0 * xp.arctan2(xp.linalg.norm(d[..., 1:], axis=-1), xp.abs(d[..., 0]))
 
 
 def feet_in_own_base(robot: RobotState) -> Any:
@@ -155,11 +156,12 @@ def compute(x: RewardInputs, params: dict) -> tuple[Any, dict[str, Any]]:
 
 def tracking_errors(robot: RobotState, ref: Reference) -> dict[str, Any]:
     """Unweighted tracking errors of one step: base xy (m), base z (m), base angle (rad), mean foot
-    position error in the base frame (m), fraction of feet whose contact matches."""
+    position error in the base frame (m), fraction of feet whose contact matches. JAX or numpy inputs."""
+    xp = xp_of(robot.base_pos, ref.base_pos)
     return {
-        "base_xy": jnp.linalg.norm(robot.base_pos[:2] - ref.base_pos[:2]),
-        "base_z": jnp.abs(robot.base_pos[2] - ref.base_pos[2]),
+        "base_xy": xp.linalg.norm(robot.base_pos[:2] - ref.base_pos[:2]),
+        "base_z": xp.abs(robot.base_pos[2] - ref.base_pos[2]),
         "base_angle": quat_angle(robot.base_quat, ref.base_quat),
-        "feet": jnp.mean(jnp.linalg.norm(feet_in_own_base(robot) - ref.feet_base, axis=-1)),
-        "contact_match": jnp.mean((robot.contact == ref.contact).astype(jnp.float32)),
+        "feet": xp.mean(xp.linalg.norm(feet_in_own_base(robot) - ref.feet_base, axis=-1)),
+        "contact_match": xp.mean((robot.contact == ref.contact).astype(xp.float32)),
     }

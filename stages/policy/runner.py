@@ -1,7 +1,8 @@
 """Track references with a trained policy in CPU MuJoCo (sim-to-sim), at the policy's 50 Hz.
 
-The observation is built by the same JAX functions as in the MJX env (:mod:`stages.policy.obs`), run
-through ``jax.jit`` on the MuJoCo state. Typical use (and what ``execute`` needs for MPC)::
+The observation is built by the same functions as in the MJX env (:mod:`stages.policy.obs`, array-namespace
+generic), here called with numpy arrays, and the policy MLP runs in numpy too: a control step makes no
+JAX dispatch. Typical use (and what ``execute`` needs for MPC)::
 
     runner = Runner(load_policy("artifacts/policy.h5"))        # menagerie scene.xml, torque motors
     runner.reset(reference)                                    # robot at reference step 0
@@ -24,14 +25,12 @@ from typing import Any
 import numpy as np
 
 from stages.policy.model import body_id, is_position_actuated, runner_model
-from stages.policy.reference import Reference, as_bank
+from stages.policy.obs import policy_obs, robot_state
+from stages.policy.reference import Reference
+from stages.policy.rewards import tracking_errors
 from stages.robot import constants as C
-from stages.robot.rotations import quat_to_rpy
-
-#: references are padded to a multiple of this many steps so new plans of similar length reuse the
-#: compiled observation function
-PAD_STEPS = 256
-
+from stages.robot.kinematics import feet_world_from_qpos
+from stages.robot.rotations import quat_to_matrix, quat_to_rpy
 
 @dataclasses.dataclass
 class StepInfo:
@@ -57,37 +56,29 @@ class StepInfo:
         return self.fell or self.ref_end
 
 
-def _pad_bank(ref: Reference) -> Any:
-    import jax
-    import jax.numpy as jnp
-
-    bank = as_bank(ref)
-    T = bank.base_pos.shape[1]
-    Tp = int(np.ceil(T / PAD_STEPS) * PAD_STEPS)
-
-    def pad(x: np.ndarray) -> Any:
-        x = np.asarray(x)
-        if x.ndim < 2 or Tp == T:
-            return jnp.asarray(x)
-        tail = np.repeat(x[:, -1:], Tp - T, axis=1)
-        return jnp.asarray(np.concatenate([x, tail], axis=1), jnp.float32)
-
-    return jax.tree.map(pad, bank)
+def _fields(ref: Reference) -> list:
+    return [getattr(ref, f.name) for f in dataclasses.fields(ref)]
 
 
-def _observe(bank: Any, t: Any, qpos: Any, qvel: Any, torque: Any, prev_feet: Any, prev_linvel_body: Any,
-             last_action: Any, *, dt: float, contact_height: float, lookahead: int, xy_err_clip: float) -> tuple:
-    """(policy obs [D], RobotState, errors) from the MuJoCo state; shared maths with the MJX env."""
-    import jax.numpy as jnp
+def window(ref: Reference, t: int, n: int) -> Reference:
+    """Steps t+1 .. t+n of a single reference (each clipped to its last step): fields [n, ...] (numpy)."""
+    idx = np.clip(t + 1 + np.arange(n), 0, int(ref.length) - 1)
+    return Reference(*(np.asarray(x)[idx] if np.ndim(x) > 0 else x for x in _fields(ref)))
 
-    from stages.policy import rewards
-    from stages.policy.obs import policy_obs, robot_state
-    from stages.policy.reference import step_at, window
 
+def step_at(ref: Reference, t: int) -> Reference:
+    """Step t of a single reference (clipped): fields without the T axis (numpy)."""
+    k = int(np.clip(t, 0, int(ref.length) - 1))
+    return Reference(*(np.asarray(x)[k] if np.ndim(x) > 0 else x for x in _fields(ref)))
+
+
+def observe(ref: Reference, t: int, qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, prev_feet: np.ndarray,
+            prev_linvel_body: np.ndarray, last_action: np.ndarray, *, dt: float, contact_height: float, lookahead: int,
+            xy_err_clip: float) -> tuple:
+    """(policy obs [D], RobotState, errors) from the MuJoCo state, in numpy; the maths of the MJX env."""
     robot = robot_state(qpos, qvel, torque, prev_feet, prev_linvel_body, dt=dt, contact_height=contact_height)
-    win = window(bank, 0, t, lookahead)
-    obs = policy_obs(robot, win, last_action, jnp.zeros(12), jnp.zeros(30), xy_err_clip)
-    return obs, robot, rewards.tracking_errors(robot, step_at(bank, 0, t))
+    obs = policy_obs(robot, window(ref, t, lookahead), last_action, np.zeros(12), np.zeros(30), xy_err_clip)
+    return obs, robot, tracking_errors(robot, step_at(ref, t))
 
 
 class Runner:
@@ -95,7 +86,6 @@ class Runner:
     Generator seeded with ``seed``."""
 
     def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0):
-        import jax
         import mujoco
 
         self.policy = policy
@@ -110,13 +100,13 @@ class Runner:
         self._kp, self._kd = float(self.cfg["kp"]), float(self.cfg["kd"])
         self._pushes = pushes
         self._rng = np.random.default_rng(seed)
-        self._observe = jax.jit(partial(_observe, dt=self._dt, contact_height=float(self.cfg["contact_height"]),
-                                        lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"])))
+        self._observe = partial(observe, dt=self._dt, contact_height=float(self.cfg["contact_height"]),
+                                lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"]))
         self._mj = mujoco
-        self.bank = None
         self.reference: Reference | None = None
         self.ref_t = 0
         self.steps = 0
+        self._next = None  # (obs, robot) after the last step: the next step's observation (same state and reference)
 
     # --- state -------------------------------------------------------------------------------------
 
@@ -136,8 +126,6 @@ class Runner:
         self.steps = 0
         self._last_action = np.zeros(12, dtype=np.float32)
         self._targets = np.asarray(self.data.qpos[7:19]).copy()
-        from stages.robot.kinematics import feet_world_from_qpos
-
         self._prev_feet = feet_world_from_qpos(np.asarray(self.data.qpos))
         R = self._rot()
         self._prev_linvel_body = R.T @ self.data.qvel[0:3]
@@ -146,20 +134,19 @@ class Runner:
 
     def set_reference(self, reference: Reference, start_index: int = 0) -> None:
         """Follow ``reference`` from its step ``start_index`` on; the robot state is kept (MPC replans)."""
-        self.reference = reference
-        self.bank = _pad_bank(reference)
+        self.reference = Reference(*(x if np.ndim(x) == 0 else np.asarray(x, np.float32)
+                                     for x in _fields(reference)))
         self.ref_t = int(np.clip(start_index, 0, int(reference.length) - 1))
+        self._next = None
 
     def _rot(self) -> np.ndarray:
-        from stages.robot.rotations import quat_to_matrix
-
         return quat_to_matrix(np.asarray(self.data.qpos[3:7]))
 
     def _obs(self) -> tuple:
-        out = self._observe(self.bank, self.ref_t, np.asarray(self.data.qpos, np.float32), np.asarray(self.data.qvel, np.float32),
-                            np.asarray(self.data.qfrc_actuator[6:], np.float32), np.asarray(self._prev_feet, np.float32),
-                            np.asarray(self._prev_linvel_body, np.float32), self._last_action)
-        return out
+        return self._observe(self.reference, self.ref_t, np.asarray(self.data.qpos, np.float32),
+                             np.asarray(self.data.qvel, np.float32), np.asarray(self.data.qfrc_actuator[6:], np.float32),
+                             np.asarray(self._prev_feet, np.float32), np.asarray(self._prev_linvel_body, np.float32),
+                             self._last_action)
 
     # --- pushes (Table A.7), numpy twin of the env's ------------------------------------------------
 
@@ -187,14 +174,14 @@ class Runner:
 
     def step(self) -> StepInfo:
         """Observe, act, simulate one control step, advance the reference by one step."""
-        if self.bank is None:
+        if self.reference is None:
             raise RuntimeError("call reset(reference) before step()")
-        obs, _, _ = self._obs()
+        obs, robot = self._next if self._next is not None else self._obs()[:2]
         action = self.policy.act(obs)
         targets = np.clip(C.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, C.JOINT_LOWER, C.JOINT_UPPER)
         force = self._push_force()
         self.data.xfrc_applied[self._base, :3] = force
-        self._prev_feet = np.asarray(self._robot_feet())
+        self._prev_feet = np.asarray(robot.feet_pos)
         self._prev_linvel_body = self._rot().T @ self.data.qvel[0:3]
         act = C.ACTUATOR_TO_JOINT
         for _ in range(self._n_sub):
@@ -211,13 +198,9 @@ class Runner:
         self._push_t += 1
         if self._push_t >= self._push_wait + self._push_len:
             self._push_t, self._push_dir = 0, self._new_dir()
-        _, robot, errors = self._obs()
+        obs, robot, errors = self._obs()
+        self._next = (obs, robot)
         return self._info(None, robot, errors, action, force)
-
-    def _robot_feet(self) -> np.ndarray:
-        from stages.robot.kinematics import feet_world_from_qpos
-
-        return feet_world_from_qpos(np.asarray(self.data.qpos))
 
     def _info(self, _obs: Any, robot: Any, errors: dict, action: np.ndarray, force: np.ndarray) -> StepInfo:
         qpos = np.asarray(self.data.qpos)

@@ -24,6 +24,7 @@ import numpy as np
 
 from stages import artifact
 from stages.errors import ArtifactError
+from stages.policy.networks import deterministic_action, deterministic_action_np
 from stages.policy.obs import policy_obs_dim, privileged_obs_dim
 from stages.policy.train import TrainOutput
 
@@ -70,7 +71,6 @@ class Policy:
         import jax
         import jax.numpy as jnp
 
-        from stages.policy.networks import deterministic_action
 
         self.path = Path(path) if path else None
         self.config = out.config
@@ -89,9 +89,14 @@ class Policy:
         self._std = jnp.asarray(norm["std"]["state"], jnp.float32)
         fn = partial(deterministic_action, policy_hidden=tuple(net["policy_hidden"]), layer_norm=bool(net["layer_norm"]))
         self._act = jax.jit(lambda obs: fn(self._params, self._mean, self._std, obs))
+        self._np = (jax.tree.map(lambda x: np.asarray(x, np.float32), out.params["policy"]),
+                    np.asarray(norm["mean"]["state"], np.float32), np.asarray(norm["std"]["state"], np.float32))
+        self._layer_norm = bool(net["layer_norm"])
 
     def act(self, obs_state: Any) -> np.ndarray:
-        return np.asarray(self._act(np.asarray(obs_state, dtype=np.float32)))
+        """The deterministic action in numpy (the same maths as :attr:`jax_act`, float32)."""
+        params, mean, std = self._np
+        return deterministic_action_np(params, mean, std, obs_state, layer_norm=self._layer_norm)
 
     @property
     def jax_act(self) -> Any:
