@@ -8,7 +8,8 @@ autoregressive VAE's encoder from the *new* start's context into the first laten
 the old plan's end repeat its last latent. That vector is the mean of component 0, whose standard
 deviation is ``warm_std`` (wider than the final GMM's); the other components are drawn from the
 prior as in a cold start, so the optimisation can still leave the old solution. A warm replan runs
-``warm_iterations`` GMMVI iterations instead of ``iterations``. The first plan is always cold, as is
+``warm_iterations`` GMMVI iterations instead of ``iterations``, with ``warm_samples`` samples per
+component (0: as many as a cold plan). The first plan is always cold, as is
 every plan of a model without an encoder.
 """
 
@@ -45,7 +46,7 @@ class MpcPlanner:
     whole replan (task, warm start, optimisation, results back on the host)."""
 
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
-                 warm_start: bool = False, warm_iterations: int = 10, warm_std: float = 0.5):
+                 warm_start: bool = False, warm_iterations: int = 10, warm_samples: int = 0, warm_std: float = 0.5):
         self.model = model
         self.key = key
         self.scenario = scenario
@@ -56,7 +57,9 @@ class MpcPlanner:
         self.cold = cached_planner(model, spec)
         self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
         self.warm_std = float(warm_std)
-        self.warm = cached_planner(model, dataclasses.replace(spec, iterations=int(warm_iterations))) if self.warm_start else None
+        warm_spec = dataclasses.replace(spec, iterations=int(warm_iterations),
+                                        samples_per_component=int(warm_samples) or spec.samples_per_component)
+        self.warm = cached_planner(model, warm_spec) if self.warm_start else None
         if self.warm_start:
             n = model.steps_per_latent
             self._enc_windows = max(0, (T - int(replan_steps)) // n)

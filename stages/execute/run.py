@@ -126,14 +126,10 @@ class ExecuteOutput:
     model: Any  # the MjModel with obstacles (for rendering)
 
 
-def _ref_arrays(runner) -> tuple[np.ndarray, ...]:
+def _record(log: Log, runner, ref_rpy: np.ndarray, info, collisions: int, goal_index: int, plan_index: int) -> None:
+    """Append one control step; ``ref_rpy`` [T, 3]: the base rpy of the runner's reference."""
     ref, k = runner.reference, runner.ref_t
-    return (np.asarray(ref.base_pos[k]), quat_to_rpy(np.asarray(ref.base_quat[k])), np.asarray(ref.feet_pos[k]),
-            np.asarray(ref.contact[k]))
-
-
-def _record(log: Log, runner, info, collisions: int, goal_index: int, plan_index: int) -> None:
-    rb, rr, rf, rc = _ref_arrays(runner)
+    rb, rr, rf, rc = np.asarray(ref.base_pos[k]), ref_rpy[k], np.asarray(ref.feet_pos[k]), np.asarray(ref.contact[k])
     log.time.append(info.time)
     log.qpos.append(np.asarray(runner.data.qpos).copy())
     log.base_pos.append(info.base_pos)
@@ -251,10 +247,17 @@ class Sim:
         self.reach = reach_tolerance
         self.plan_index = 0
         self._inside = False  # base inside the active goal's tolerance (a goal counts on entering it)
+        self._ref_rpy: tuple[Any, np.ndarray] = (None, np.zeros((0, 3)))  # (reference, its base rpy [T, 3])
+
+    def _reference_rpy(self) -> np.ndarray:
+        ref = self.runner.reference
+        if self._ref_rpy[0] is not ref:  # once per reference (plan), not per step
+            self._ref_rpy = (ref, quat_to_rpy(np.asarray(ref.base_quat)))
+        return self._ref_rpy[1]
 
     def reset(self, reference, qpos: np.ndarray) -> None:
         info = self.runner.reset(reference, 0, qpos=qpos, qvel=np.zeros(constants.NV))
-        _record(self.log, self.runner, info, 0, self.goal_index, self.plan_index)
+        _record(self.log, self.runner, self._reference_rpy(), info, 0, self.goal_index, self.plan_index)
 
     def step(self):
         info = self.runner.step()
@@ -263,7 +266,7 @@ class Sim:
             self.goal_index, self._inside, reached = goal_step(self.scene.goals, self.goal_index, self._inside,
                                                                info.base_pos[:2], self.reach)
             self.goals_reached += int(reached)
-        _record(self.log, self.runner, info, hits, self.goal_index, self.plan_index)
+        _record(self.log, self.runner, self._reference_rpy(), info, hits, self.goal_index, self.plan_index)
         return info
 
 

@@ -28,6 +28,7 @@ Execute keys::
       replan_on_goal: false
       warm_start: true     # replans start from the previous plan (stages.execute.planning)
       warm_iterations: 10  # GMMVI iterations of a warm replan
+      warm_samples: 0      # samples per component of a warm replan (0: the plan config's samples)
       warm_std: 0.5        # standard deviation of the warm component
 """
 
@@ -87,6 +88,7 @@ def default_config() -> dict[str, Any]:
             "replan_on_goal": False,
             "warm_start": False,
             "warm_iterations": 10,
+            "warm_samples": 0,
             "warm_std": 0.5,
         },
     }
@@ -112,6 +114,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
     require(m["iterations"] >= 1 and m["warm_iterations"] >= 1, "mpc.iterations and mpc.warm_iterations must be >= 1")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
+    require(m["warm_samples"] == 0 or m["warm_samples"] >= 2, f"mpc.warm_samples must be 0 (as cold) or >= 2, got {m['warm_samples']}")
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
@@ -261,7 +264,7 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
     m = ex["mpc"]
     planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
                          warm_start=bool(m["warm_start"]), warm_iterations=int(m["warm_iterations"]),
-                         warm_std=float(m["warm_std"]))
+                         warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]))
     settings = mpc_settings(cfg, planner.horizon_steps)
     driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,

@@ -15,7 +15,6 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from stages.robot.rotations import rot_z2
 
 PAD_CENTER = 1.0e4
 
@@ -35,10 +34,10 @@ class Obstacles:
         return int(self.circle_radius.shape[0]), int(self.rect_yaw.shape[0])
 
 
-def capacity_for(n: int, minimum: int = 1) -> int:
-    """Padded size for n obstacles: the next power of two >= max(n, minimum)."""
-    n = max(int(n), int(minimum), 1)
-    return 1 << (n - 1).bit_length()
+def capacity_for(n: int, minimum: int = 0) -> int:
+    """Padded size for n obstacles: 0 for none, else the next power of two >= max(n, minimum)."""
+    n = max(int(n), int(minimum))
+    return 0 if n == 0 else 1 << (n - 1).bit_length()
 
 
 def make_obstacles(circles: Sequence[tuple[Sequence[float], float]] = (),
@@ -76,9 +75,11 @@ def circle_potential(p: Any, obs: Obstacles, tol: Any) -> Any:
 
 
 def _local(p: Any, obs: Obstacles) -> Any:
-    """Points in each rectangle's frame: p [..., 2] -> [..., R, 2] (R_z(yaw)^T (p - centre))."""
+    """Points in each rectangle's frame: p [..., 2] -> [..., R, 2] (R_z(yaw)^T (p - centre)); elementwise
+    (a batched 2 x 2 matmul is slow on XLA's CPU backend, and more so under vmap and its gradient)."""
     d = p[..., None, :] - obs.rect_center
-    return jnp.einsum("rji,...rj->...ri", rot_z2(obs.rect_yaw), d)
+    c, s = jnp.cos(obs.rect_yaw), jnp.sin(obs.rect_yaw)
+    return jnp.stack([c * d[..., 0] + s * d[..., 1], c * d[..., 1] - s * d[..., 0]], -1)
 
 
 def rect_potential(p: Any, obs: Obstacles, tol: Any, expos: Sequence[int], weights: Sequence[float]) -> Any:

@@ -26,7 +26,7 @@ from stages.plan.navigation import GoalField, field_distance
 from stages.plan.obstacles import Obstacles, inside, potential
 from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
 from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
-from stages.robot.rotations import rot_z2, wrap_angle
+from stages.robot.rotations import wrap_angle
 
 #: Table A.12 (+ two the table does not list, our choice: goal_angle_end, match_old_ref_abs).
 DEFAULT_WEIGHTS: dict[str, float] = {
@@ -148,10 +148,13 @@ def feet_velocity(d: Any, start: Any, dt: float) -> Any:
 def collision_points(d: Any, task: Task) -> tuple[Any, Any, Any]:
     """(base [T, 1, 2], feet [T, 4, 2], additional [T, 12, 2]) world xy points (Eq. 41)."""
     base_xy = d.abs.base_pos[:, :2]
-    R = rot_z2(d.abs.base_rpy[:, 2])  # [T, 2, 2]
-    box = base_xy[:, None] + jnp.einsum("tij,pj->tpi", R, task.base_points)
+    yaw = d.abs.base_rpy[:, 2]
+    c, s = jnp.cos(yaw)[:, None], jnp.sin(yaw)[:, None]  # elementwise rotation (see obstacles._local)
+    px, py = task.base_points[:, 0], task.base_points[:, 1]
+    box = base_xy[:, None] + jnp.stack([c * px - s * py, s * px + c * py], -1)
+    kx, ky = task.knee_offset[0], task.knee_offset[1]
     feet_xy = d.abs.feet_pos[..., :2]
-    knees = feet_xy + jnp.einsum("tij,j->ti", R, task.knee_offset)[:, None]
+    knees = feet_xy + jnp.stack([c * kx - s * ky, s * kx + c * ky], -1)
     return base_xy[:, None], feet_xy, jnp.concatenate([box, knees], 1)
 
 

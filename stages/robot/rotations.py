@@ -23,6 +23,33 @@ def xp_of(*arrays: Any):
     return np
 
 
+def _vector(entries: list, xp: Any) -> Any:
+    """stack(entries, -1); for numpy by assignment into one array (fewer small-array calls: the CPU
+    runner calls these for single states at every control step)."""
+    if xp is not np:
+        return xp.stack(entries, -1)
+    vals = [np.asarray(e) for e in entries]
+    shape = np.broadcast_shapes(*(v.shape for v in vals))
+    out = np.empty(shape + (len(vals),), np.result_type(*vals))
+    for i, v in enumerate(vals):
+        out[..., i] = v
+    return out
+
+
+def _matrix(rows: list, xp: Any) -> Any:
+    """stack([stack(row, -1) for row in rows], -2) (see :func:`_vector`)."""
+    if xp is not np:
+        return xp.stack([xp.stack(r, -1) for r in rows], -2)
+    vals = [[np.asarray(e) for e in r] for r in rows]
+    flat = [v for r in vals for v in r]
+    shape = np.broadcast_shapes(*(v.shape for v in flat))
+    out = np.empty(shape + (len(rows), len(rows[0])), np.result_type(*flat))
+    for i, r in enumerate(vals):
+        for j, v in enumerate(r):
+            out[..., i, j] = v
+    return out
+
+
 def wrap_angle(a: Any) -> Any:
     """Wrap to [-pi, pi)."""
     xp = xp_of(a)
@@ -34,28 +61,28 @@ def rot_z(yaw: Any) -> Any:
     xp = xp_of(yaw)
     c, s = xp.cos(yaw), xp.sin(yaw)
     z, o = xp.zeros_like(c), xp.ones_like(c)
-    return xp.stack([xp.stack([c, -s, z], -1), xp.stack([s, c, z], -1), xp.stack([z, z, o], -1)], -2)
+    return _matrix([[c, -s, z], [s, c, z], [z, z, o]], xp)
 
 
 def rot_z2(yaw: Any) -> Any:
     """[..., 2, 2] planar rotation."""
     xp = xp_of(yaw)
     c, s = xp.cos(yaw), xp.sin(yaw)
-    return xp.stack([xp.stack([c, -s], -1), xp.stack([s, c], -1)], -2)
+    return _matrix([[c, -s], [s, c]], xp)
 
 
 def rot_x(a: Any) -> Any:
     xp = xp_of(a)
     c, s = xp.cos(a), xp.sin(a)
     z, o = xp.zeros_like(c), xp.ones_like(c)
-    return xp.stack([xp.stack([o, z, z], -1), xp.stack([z, c, -s], -1), xp.stack([z, s, c], -1)], -2)
+    return _matrix([[o, z, z], [z, c, -s], [z, s, c]], xp)
 
 
 def rot_y(a: Any) -> Any:
     xp = xp_of(a)
     c, s = xp.cos(a), xp.sin(a)
     z, o = xp.zeros_like(c), xp.ones_like(c)
-    return xp.stack([xp.stack([c, z, s], -1), xp.stack([z, o, z], -1), xp.stack([-s, z, c], -1)], -2)
+    return _matrix([[c, z, s], [z, o, z], [-s, z, c]], xp)
 
 
 def rpy_to_matrix(rpy: Any) -> Any:
@@ -68,13 +95,13 @@ def quat_to_matrix(q: Any) -> Any:
     xp = xp_of(q)
     q = q / xp.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return xp.stack(
+    return _matrix(
         [
-            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ],
-        -2,
+        xp,
     )
 
 
@@ -84,7 +111,7 @@ def matrix_to_rpy(R: Any) -> Any:
     roll = xp.arctan2(R[..., 2, 1], R[..., 2, 2])
     pitch = xp.arcsin(xp.clip(-R[..., 2, 0], -1.0, 1.0))
     yaw = xp.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return xp.stack([roll, pitch, yaw], -1)
+    return _vector([roll, pitch, yaw], xp)
 
 
 def quat_to_rpy(q: Any) -> Any:
@@ -97,14 +124,14 @@ def rpy_to_quat(rpy: Any) -> Any:
     cr, sr = xp.cos(rpy[..., 0] / 2), xp.sin(rpy[..., 0] / 2)
     cp, sp = xp.cos(rpy[..., 1] / 2), xp.sin(rpy[..., 1] / 2)
     cy, sy = xp.cos(rpy[..., 2] / 2), xp.sin(rpy[..., 2] / 2)
-    q = xp.stack(
+    q = _vector(
         [
             cr * cp * cy + sr * sp * sy,
             sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy,
         ],
-        -1,
+        xp,
     )
     return q * xp.where(q[..., :1] < 0, -1.0, 1.0)
 
@@ -113,14 +140,14 @@ def quat_mul(a: Any, b: Any) -> Any:
     xp = xp_of(a, b)
     aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
     bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return xp.stack(
+    return _vector(
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
         ],
-        -1,
+        xp,
     )
 
 

@@ -1,0 +1,203 @@
+"""MPC speed: the planner per replan (cold vs warm, with the plans' rewards), the loop without the planner,
+and the whole ``execute --mpc`` run.
+
+    python bench/mpc_bench.py [--scenario slalom] [--duration 20] [--seed 0] [--parts planner,loop,execute]
+                              [--set mpc.warm_iterations=10 ...] [--out FILE.json]
+
+planner: one MPC run with warm-started replans; at every replan the same request is also planned cold
+(the thesis's 70 iterations from scratch), so both are timed on identical inputs and their best rewards
+(same task) compared. Reports p50/p95 seconds of each and the warm - cold reward difference.
+loop: the same scenario with a planner that answers every request instantly with a replayed plan: what
+the loop costs without planning (simulation + policy + reference conversions + logging), as control
+steps per second and a real-time factor; the profile of one replan cycle by phase.
+execute: the whole ``gmmloco execute --mpc`` (stage.run) with the configured defaults, its real-time factor.
+Speed is measured here, never asserted in tests. Numbers are for the machine this runs on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import os
+import platform
+import pstats
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _pct(v: list[float]) -> dict:
+    a = np.asarray(v, float)
+    if a.size == 0:
+        return {}
+    return {"n": int(a.size), "p50_s": float(np.percentile(a, 50)), "p95_s": float(np.percentile(a, 95)),
+            "max_s": float(a.max()), "mean_s": float(a.mean())}
+
+
+def _setup(args, warm: bool | None):
+    from stages.execute import stage
+    from stages.plan.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    opts = {"seed": args.seed, "duration_s": args.duration}
+    if warm is not None:
+        opts["mpc.warm_start"] = warm
+    cfg = stage.resolve_config(sc, mode="mpc", sets=args.set, options=opts)
+    return sc, cfg, stage.load_inputs(sc, cfg)
+
+
+class ComparingPlanner:
+    """Plans every request warm (what the loop uses) and cold (for comparison)."""
+
+    def __init__(self, warm_planner, cold_planner):
+        self.warm, self.cold = warm_planner, cold_planner
+        self.horizon_steps = warm_planner.horizon_steps
+        self.rows = []
+
+    def compile(self, start, goal):
+        return self.warm.compile(start, goal) + self.cold.compile(start, goal)
+
+    def plan(self, request):
+        res_w, s_w, was_warm = self.warm.plan(request)
+        res_c, s_c, _ = self.cold.plan(request._replace(previous=None))
+        self.rows.append({"warm": was_warm, "warm_s": s_w, "cold_s": s_c, "warm_reward": float(res_w.best_reward),
+                          "cold_reward": float(res_c.best_reward)})
+        return res_w, s_w, was_warm
+
+
+def bench_planner(args) -> dict:
+    import jax
+
+    from stages.execute.mpc import run_mpc
+    from stages.execute.planning import MpcPlanner
+    from stages.execute.stage import mpc_settings
+
+    sc, cfg, inp = _setup(args, warm=True)
+    ex, pcfg, m = cfg["execute"], cfg["plan"], cfg["execute"]["mpc"]
+    key = jax.random.PRNGKey(int(ex["seed"]))
+    common = dict(replan_steps=int(m["replan_steps"]), warm_iterations=int(m["warm_iterations"]),
+                  warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]))
+    warm = MpcPlanner(inp.model, sc, pcfg, key=key, warm_start=True, **common)
+    cold = MpcPlanner(inp.model, sc, pcfg, key=key, warm_start=False, **common)
+    cp = ComparingPlanner(warm, cold)
+    t0 = time.perf_counter()
+    out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, warm.horizon_steps), ex, joint_pos0=inp.joint_pos0)
+    rows = cp.rows[1:]  # the first plan is cold in both
+    diff = [r["warm_reward"] - r["cold_reward"] for r in rows]
+    return {"scenario": sc.name, "duration_s": ex["duration_s"], "cold_iterations": pcfg["iterations"],
+            "samples": pcfg["samples"], "components": pcfg["components"], "warm_iterations": m["warm_iterations"],
+            "warm_samples": m["warm_samples"] or pcfg["samples"], "replans": len(rows),
+            "first_plan_s": cp.rows[0]["cold_s"], "warm": _pct([r["warm_s"] for r in rows]),
+            "cold": _pct([r["cold_s"] for r in rows]),
+            "reward_warm_minus_cold": {"mean": float(np.mean(diff)) if diff else None,
+                                       "median": float(np.median(diff)) if diff else None,
+                                       "warm_better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
+            "rollout_goals_visited": out.metrics["goals_visited"], "rollout_fell": out.metrics["fell"],
+            "wall_s": time.perf_counter() - t0}
+
+
+class ReplayPlanner:
+    """Answers every request at once with one fixed plan (the first real plan)."""
+
+    def __init__(self, real, start, goal):
+        from stages.execute.mpc import PlanRequest
+
+        self.horizon_steps = real.horizon_steps
+        real.compile(start, goal)
+        self.result, _, _ = real.plan(PlanRequest(start, goal, None, None, 0, None, 0))
+
+    def compile(self, start, goal):
+        return 0.0
+
+    def plan(self, request):
+        return self.result, 0.0, False
+
+
+def bench_loop(args) -> dict:
+    import jax
+
+    from stages.execute.mpc import run_mpc
+    from stages.execute.planning import MpcPlanner
+    from stages.execute.stage import mpc_settings
+
+    sc, cfg, inp = _setup(args, warm=False)
+    ex, pcfg, m = cfg["execute"], cfg["plan"], cfg["execute"]["mpc"]
+    real = MpcPlanner(inp.model, sc, pcfg, key=jax.random.PRNGKey(0), replan_steps=int(m["replan_steps"]))
+    goal = tuple(sc.goal_sequence[0]) if sc.goal_sequence else sc.active_end_goal
+    rp = ReplayPlanner(real, inp.start, goal)
+    settings = mpc_settings(cfg, real.horizon_steps)
+    run_mpc(inp.policy, sc, inp.start, rp, settings, {**ex, "duration_s": 2.0})  # warm-up (allocations, first calls)
+    t0 = time.perf_counter()
+    out = run_mpc(inp.policy, sc, inp.start, rp, settings, ex, joint_pos0=inp.joint_pos0)
+    wall = time.perf_counter() - t0
+    steps = len(out.log["time"]) - 1
+    prof = cProfile.Profile()  # a second, profiled run for the breakdown (the profiler slows it down)
+    prof.enable()
+    run_mpc(inp.policy, sc, inp.start, rp, settings, ex, joint_pos0=inp.joint_pos0)
+    prof.disable()
+    s = io.StringIO()
+    pstats.Stats(prof, stream=s).sort_stats("cumulative").print_stats(18)
+    phases = {}
+    st = pstats.Stats(prof)
+    for (fname, _, func), (_, _, _, cum, _) in st.stats.items():
+        for label, (f, fn) in {"runner.step": ("runner.py", "step"), "mj_step": ("~", "<built-in method mujoco._functions.mj_step>"),
+                               "observe": ("runner.py", "observe"), "policy.act": ("store.py", "act"),
+                               "collisions": ("scene.py", "robot_obstacle_contacts"),
+                               "start_optimisation": ("mpc.py", "start_optimisation"), "apply_plan": ("mpc.py", "apply_plan"),
+                               "record": ("run.py", "_record")}.items():
+            if fname.endswith(f) and func == fn:
+                phases[label] = phases.get(label, 0.0) + cum
+    return {"scenario": sc.name, "control_steps": steps, "wall_s": wall, "steps_per_s": steps / wall,
+            "realtime_factor": steps * 0.02 / wall,
+            "profiled_phase_seconds_per_replan_cycle": {k: v / max(1, steps / 50) for k, v in sorted(phases.items())},
+            "profile_top": s.getvalue().splitlines()[:40]}
+
+
+def bench_execute(args) -> dict:
+    from stages.execute import stage
+
+    sc, cfg, inp = _setup(args, warm=None)
+    t0 = time.perf_counter()
+    out = stage.run(cfg, inp)
+    mt = out.metrics
+    return {"scenario": sc.name, "duration_s": mt["duration_s"], "wall_s": time.perf_counter() - t0,
+            "loop_wall_s": mt["wall_seconds"], "realtime_factor": mt["realtime_factor"],
+            "plan": _pct(mt["plan_seconds"][1:]), "first_plan_s": mt["plan_seconds"][0],
+            "warm_start": cfg["execute"]["mpc"]["warm_start"], "goals_visited": mt["goals_visited"],
+            "goals_total": mt["goals_total"], "fell": mt["fell"], "collision_steps": mt["collision_steps"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="slalom")
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--parts", default="planner,loop,execute")
+    ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    import jax
+
+    res = {"machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+                       "jax_backend": jax.default_backend(), "devices": [str(d) for d in jax.devices()],
+                       "jax": jax.__version__},
+           "args": vars(args)}
+    for part in args.parts.split(","):
+        t0 = time.perf_counter()
+        res[part] = {"planner": bench_planner, "loop": bench_loop, "execute": bench_execute}[part](args)
+        print(f"{part}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    text = json.dumps(res, indent=1)
+    if args.out:
+        Path(args.out).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
