@@ -54,27 +54,30 @@ from stages.vae.api import StartState
 ETA_SEARCH = ("auto", "while", "unrolled", "parallel")
 
 
+#: the one source of the planner's defaults: the settings dataclasses (Tables A.10-A.13)
+_SPEC = PlannerSpec(horizon_steps=1)
+_GMMVI_KEYS = ("temperature", "initial_kl_bound", "min_kl_bound", "max_kl_bound", "kl_bound_inc", "kl_bound_dec",
+               "weight_stepsize")
+
+
 def default_config() -> dict[str, Any]:
+    """The plan config's defaults, derived from :class:`PlannerSpec`, :class:`gmmvi.Config`,
+    :class:`RewardStatic` and the reward tables of :mod:`stages.plan.rewards`."""
+    g, r = _SPEC.gmmvi, _SPEC.reward
     return {
         "vae": "autoregressive",
         "horizon_s": 6.0,
-        "iterations": 200,
-        "components": 5,
-        "samples": 50,
+        "iterations": _SPEC.iterations,
+        "components": _SPEC.num_components,
+        "samples": _SPEC.samples_per_component,
         "seed": 0,
         "gmmvi": {
-            "temperature": 1.0,
-            "initial_kl_bound": 1.0,
-            "min_kl_bound": 1.0e-3,
-            "max_kl_bound": 1.0,
-            "kl_bound_inc": 1.15,
-            "kl_bound_dec": 0.85,
-            "weight_stepsize": 1.0,
-            "eta_search": "auto",
-            "init_std": 2.0,
-            "prior_mean": 0.0,
-            "prior_scale": 1.0,
-            "diagonal": True,
+            **{k: getattr(g, k) for k in _GMMVI_KEYS},
+            "eta_search": "auto",  # resolved per backend by eta_search_for_backend
+            "init_std": _SPEC.init_std,
+            "prior_mean": _SPEC.prior_mean,
+            "prior_scale": _SPEC.prior_scale,
+            "diagonal": _SPEC.diagonal,
         },
         "weights": dict(DEFAULT_WEIGHTS),
         "tolerances": dict(DEFAULT_TOLERANCES),
@@ -82,10 +85,10 @@ def default_config() -> dict[str, Any]:
         "collision": {
             "base_points": [list(p) for p in DEFAULT_BASE_POINTS],
             "knee_offset": list(DEFAULT_KNEE_OFFSET),
-            "obs_rect_ells_expos": [2, 4, 6],
-            "obs_rect_ells_weights": [1.0, 1.0, 3.0],
-            "step_obs_rect_ells_expos": [2, 4],
-            "step_obs_rect_ells_weights": [1.0, 1.0],
+            "obs_rect_ells_expos": list(r.obs_rect_ells_expos),
+            "obs_rect_ells_weights": list(r.obs_rect_ells_weights),
+            "step_obs_rect_ells_expos": list(r.step_obs_rect_ells_expos),
+            "step_obs_rect_ells_weights": list(r.step_obs_rect_ells_weights),
         },
     }
 
