@@ -62,6 +62,7 @@ COMMAND_MODULES = (
     "eval_policy",
     "plan",
     "execute",
+    "eval",
     "info",
     "bench",
 )

@@ -50,6 +50,7 @@ PRODUCERS: dict[str, str] = {
     "plan": "gmmloco plan",
     "rollout": "gmmloco execute",
 }
+SCHEMA_VERSIONS["evaluation"], PRODUCERS["evaluation"] = 1, "gmmloco eval"  # kind `evaluation` (stages/eval/store.py)
 
 _ENV_PACKAGES = ("numpy", "jax", "jaxlib", "flax", "optax", "mujoco", "mujoco-mjx", "brax", "drake", "h5py")
 

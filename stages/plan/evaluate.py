@@ -15,9 +15,9 @@ import numpy as np
 
 from stages.plan.planner import Planner, build_task
 from stages.plan.rewards import COMMON_TERMS
-from stages.plan.scenario import Scenario, sample_goals, sample_start
+from stages.plan.scenario import Scenario
 from stages.plan.stage import first_step, horizon_steps, plan_metrics, planner_spec
-from stages.plan.start import make_start, random_dataset_starts
+from stages.plan.start import make_start, sample_cases
 
 
 def _stats(values: list[float | None]) -> dict[str, float | None]:
@@ -34,31 +34,30 @@ def evaluate(cfg: dict[str, Any], model: Any, scenario: Scenario, *, starts: int
     T = horizon_steps(cfg, model.dt)
     planner = Planner(model, planner_spec(cfg, model.kind, T))
     use_dataset = dataset is not None and Path(dataset).exists()
-    specs = random_dataset_starts(dataset, starts, rng) if use_dataset else ["standing"] * starts
+    cases = sample_cases(scenario, rng, starts=starts, goals=goals, dataset_path=dataset if use_dataset else None)
     total, runs = starts * goals * seeds, []
-    for spec in specs:
-        sc_i = sample_start(scenario, rng)
-        start, _ = make_start(spec, sc_i.start_xy, sc_i.start_yaw, dataset)
-        for _ in range(goals):
-            sc_ij = sample_goals(sc_i, rng)
-            task = build_task(sc_ij, cfg, T)
-            for s in range(seeds):
-                key = jax.random.PRNGKey(cfg["seed"] + 1000 * s)
-                compile_s = planner.compile(start, task, key)
-                res = planner.plan(start, task, key)
-                m = plan_metrics(res, sc_ij, start, cfg, first_step(model, planner, res, start), planner.last_seconds, compile_s)
-                comp_terms = planner.terms(res.component_z, start, task)
-                terms = {k: np.asarray(v) for k, v in res.trace["best_aux"].items()}
-                runs.append({
-                    "start": spec, "start_xy": list(sc_i.start_xy), "goal_end": sc_ij.active_end_goal,
-                    "goal_mid": sc_ij.goal_mid, "seed": s, **m,
-                    "common_reward": sum(terms[k] for k in COMMON_TERMS),
-                    "final_common_reward": m["common_reward"],
-                    "time_s": np.arange(1, cfg["iterations"] + 1) * (planner.last_seconds / cfg["iterations"]),
-                    "component_common_reward": sum(np.asarray(comp_terms[k]) for k in COMMON_TERMS),
-                })
-                if progress is not None:
-                    progress(len(runs), total)
+    start = None
+    for i, (spec, sc_ij) in enumerate(cases):
+        if i % goals == 0:  # a new start state (cases are start-major)
+            start, _ = make_start(spec, sc_ij.start_xy, sc_ij.start_yaw, dataset)
+        task = build_task(sc_ij, cfg, T)
+        for s in range(seeds):
+            key = jax.random.PRNGKey(cfg["seed"] + 1000 * s)
+            compile_s = planner.compile(start, task, key)
+            res = planner.plan(start, task, key)
+            m = plan_metrics(res, sc_ij, start, cfg, first_step(model, planner, res, start), planner.last_seconds, compile_s)
+            comp_terms = planner.terms(res.component_z, start, task)
+            terms = {k: np.asarray(v) for k, v in res.trace["best_aux"].items()}
+            runs.append({
+                "start": spec, "start_xy": list(sc_ij.start_xy), "goal_end": sc_ij.active_end_goal,
+                "goal_mid": sc_ij.goal_mid, "seed": s, **m,
+                "common_reward": sum(terms[k] for k in COMMON_TERMS),
+                "final_common_reward": m["common_reward"],
+                "time_s": np.arange(1, cfg["iterations"] + 1) * (planner.last_seconds / cfg["iterations"]),
+                "component_common_reward": sum(np.asarray(comp_terms[k]) for k in COMMON_TERMS),
+            })
+            if progress is not None:
+                progress(len(runs), total)
     summary = {
         "scenario": scenario.name,
         "runs": len(runs),

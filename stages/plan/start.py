@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from stages.errors import UsageError
+from stages.plan.scenario import sample_goals, sample_start
 from stages.robot import constants as C
 from stages.robot.kinematics import feet_in_base
 from stages.robot.representation import AbsTrajectory
@@ -117,3 +118,19 @@ def random_dataset_starts(dataset_path: str | Path, n: int, rng: np.random.Gener
         hi = max(HISTORY_STEPS, lengths[nm] - margin)
         specs.append(f"dataset:{nm}:{int(rng.integers(HISTORY_STEPS - 1, hi))}")
     return specs
+
+
+def sample_cases(scenario: Any, rng: np.random.Generator, *, starts: int, goals: int = 1,
+                 dataset_path: str | Path | None = None) -> list[tuple[str, Any]]:
+    """The evaluation draws of thesis 4.3 (``plan --eval``) and of ``gmmloco eval`` (one per seed).
+
+    ``starts`` start specs (random dataset states when ``dataset_path`` is given, else ``standing``), then
+    per start its xy/yaw from ``start.sample`` and ``goals`` goal sets from ``goals.sample``, in this order
+    from ``rng``. Returns [(start spec, scenario with the drawn start and goals)], start-major.
+    """
+    specs = random_dataset_starts(dataset_path, starts, rng) if dataset_path is not None else ["standing"] * starts
+    cases = []
+    for spec in specs:
+        sc_i = sample_start(scenario, rng)
+        cases += [(spec, sample_goals(sc_i, rng)) for _ in range(goals)]
+    return cases

@@ -1,0 +1,105 @@
+"""Success of one run and the aggregate over an evaluation's runs.
+
+Success (the eval issue's definition):
+
+- MPC: every goal of the sequence reached at least once within the run (``goals_visited == goals_total``),
+  no fall, zero collision steps, zero foot contacts in step obstacles;
+- open loop: the final base xy within the scenario's ``goals.reach_tolerance`` of the end goal
+  (``final_goal_error_m``), the rest the same.
+
+The aggregate reports the success rate with a 95 % Wilson score interval (Wilson 1927: for k successes
+of n, centre (p + z^2 / 2n) / (1 + z^2 / n), half width z sqrt(p (1 - p) / n + z^2 / 4n^2) / (1 + z^2 / n),
+z = 1.96), the mean goals, the rates of runs with a collision / hole contact / fall, the time to complete,
+plan time percentiles over all plans of all runs and the real-time factor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k / n; (0, 1) for n = 0."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = k / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def failures(m: Mapping[str, Any], mode: str, reach_tolerance: float) -> list[str]:
+    """Why a run is not a success ([] = success); each entry starts with its kind (goals, end, fell,
+    collision, holes)."""
+    why = []
+    if mode == "mpc":
+        if m["goals_visited"] < m["goals_total"] or m["goals_total"] == 0:
+            why.append(f"goals {m['goals_visited']}/{m['goals_total']}")
+    else:
+        err = m.get("final_goal_error_m")
+        if err is None or not err <= reach_tolerance:
+            why.append("end: no goal" if err is None else f"end {err:.2f} m from the goal")
+    if m["fell"]:
+        why.append("fell")
+    if m["collision_steps"] > 0:
+        why.append(f"collision {m['collision_steps']} steps")
+    if m["step_obstacle_contacts"] > 0:
+        why.append(f"holes {m['step_obstacle_contacts']} foot-steps")
+    return why
+
+
+def _stats(values: Sequence[float | None]) -> dict[str, Any]:
+    v = np.asarray([x for x in values if x is not None], float)
+    if v.size == 0:
+        return {"runs": 0, "mean": None, "median": None, "max": None}
+    return {"runs": int(v.size), "mean": float(v.mean()), "median": float(np.median(v)), "max": float(v.max())}
+
+
+def _rate(flags: Sequence[bool]) -> float | None:
+    return float(np.mean(flags)) if len(flags) else None
+
+
+def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]:
+    """The aggregate of per-run records (each: seed, success, failures, metrics), in seed order."""
+    recs = sorted(records, key=lambda r: r["seed"])
+    ms = [r["metrics"] for r in recs]
+    n = len(recs)
+    k = sum(bool(r["success"]) for r in recs)
+    lo, hi = wilson_interval(k, n)
+    plans = np.asarray([s for m in ms for s in m["plan_seconds"]], float)
+    dur = sum(m["duration_s"] for m in ms)
+    wall = sum(m["wall_seconds"] for m in ms)
+    kinds = Counter(f.split(" ")[0].rstrip(":") for r in recs for f in r["failures"])
+    return {
+        "mode": mode,
+        "runs": n,
+        "successes": k,
+        "success_rate": k / n if n else None,
+        "success_ci95": [lo, hi],
+        "goals_total": _stats([m["goals_total"] for m in ms])["mean"],
+        "mean_goals_reached": _stats([m["goals_reached"] for m in ms])["mean"],
+        "mean_goals_visited": _stats([m["goals_visited"] for m in ms])["mean"],
+        "collision_rate": _rate([m["collision_steps"] > 0 for m in ms]),
+        "mean_collision_steps": _stats([m["collision_steps"] for m in ms])["mean"],
+        "hole_contact_rate": _rate([m["step_obstacle_contacts"] > 0 for m in ms]),
+        "mean_hole_contacts": _stats([m["step_obstacle_contacts"] for m in ms])["mean"],
+        "fall_rate": _rate([bool(m["fell"]) for m in ms]),
+        "time_to_complete_s": _stats([m.get("time_all_goals_s") for m in ms]),
+        "final_goal_error_m": _stats([m.get("final_goal_error_m") for m in ms]),
+        "plans": int(plans.size),
+        "plan_seconds_p50": float(np.percentile(plans, 50)) if plans.size else None,
+        "plan_seconds_p95": float(np.percentile(plans, 95)) if plans.size else None,
+        "realtime_factor_mean": _stats([m.get("realtime_factor") for m in ms])["mean"],
+        "realtime_factor_total": dur / wall if wall > 0 else None,
+        "failure_kinds": dict(sorted(kinds.items())),
+        "seeds": [r["seed"] for r in recs],
+        "failed_seeds": [r["seed"] for r in recs if not r["success"]],
+    }

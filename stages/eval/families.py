@@ -1,0 +1,444 @@
+"""Generated scene families for ``gmmloco eval --scenario FAMILY``: procedural scenario generators with
+a seed and a validated parameter schema (``--family-set key=value``).
+
+- ``random_obstacles``: a start and one goal 1.5-2.5 m away, 3-8 circles and rotated rectangles between them.
+- ``random_holes``: no-step zones between start and goal: narrow rotated strips (0.08-0.2 m wide) laid
+  across the way and wider patches.
+- ``random_mixed``: both, with a goal sequence of 2-4 goals (MPC visits them in turn; open loop plans
+  for the first).
+
+A family's draw for a seed is a scenario mapping in the schema of :mod:`stages.plan.scenario` (start,
+goals, obstacles, step_obstacles, horizon, MPC duration), so it can be written out as a normal scenario
+file and replayed with ``gmmloco plan/execute --scenario FILE``. The planner settings are not the
+family's: in MPC mode a scene carries those of the built-in ``two_goal_mpc`` scenario (the thesis's 4.4
+MPC overrides, Table A.14), in open loop none (the plan defaults of Tables A.10-A.13).
+
+Every scene is feasible by construction: the generator draws until :func:`check` passes (at most
+``MAX_DRAWS`` draws, deterministic for a seed):
+
+- a free corridor of width ``corridor`` (>= 0.8 m) joins the start and every goal around the obstacles
+  and the holes too wide to step over (grown by ``hole_clearance``);
+- every hole is either at most ``step_width`` wide (can be stepped over) or has such a way round;
+- holes are at least ``hole_gap`` apart and from obstacles (room for a foot between them);
+- the start and goals are ``stance_clearance`` away from holes (the standing feet are not in one);
+- ``random_obstacles`` / ``random_mixed``: at least one obstacle lies in the straight corridor (the
+  scene is not solved by walking straight).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import math
+import zlib
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from stages.errors import UsageError
+from stages.eval import geometry as G
+
+MAX_DRAWS = 500
+#: built-in scenario whose planner sections (weights, tolerances, collision, iterations, mpc) MPC scenes use
+MPC_BASE = "two_goal_mpc"
+_PLANNER_SECTIONS = ("vae", "iterations", "weights", "tolerances", "goal_distance", "collision", "algorithm")
+_DIGITS = 4  # coordinates are rounded to 0.1 mm so a written scene replays exactly
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    default: float
+    lo: float
+    hi: float
+    doc: str
+    integer: bool = False
+
+    def parse(self, family: str, key: str, value: Any) -> float | int:
+        what = "an integer" if self.integer else "a number"
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise UsageError(f"{family}: {key} must be {what} in [{self.lo:g}, {self.hi:g}], got {value!r}") from None
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise UsageError(f"{family}: {key} must be {what} in [{self.lo:g}, {self.hi:g}], got {value!r}")
+        if self.integer and value != int(value):
+            raise UsageError(f"{family}: {key} must be an integer in [{self.lo:g}, {self.hi:g}], got {value!r}")
+        if not self.lo <= value <= self.hi:
+            raise UsageError(f"{family}: {key} must be in [{self.lo:g}, {self.hi:g}], got {value:g}")
+        return int(value) if self.integer else float(value)
+
+
+def _common(goal_params: dict[str, Param]) -> dict[str, Param]:
+    return {
+        **goal_params,
+        "yaw_spread": Param(0.5, 0.0, math.pi, "start heading: goal direction +- this (rad)"),
+        "corridor": Param(0.8, 0.8, 2.0, "width of the free corridor that joins start and goals (m)"),
+        "reach_tolerance": Param(0.15, 0.05, 0.5, "goals.reach_tolerance (m); open-loop success radius"),
+        "horizon_s": Param(6.0, 1.0, 20.0, "open-loop plan horizon (s)"),
+        "seconds_per_m": Param(6.0, 1.0, 60.0, "MPC duration: 5 s + this per m of straight start-goal path"),
+    }
+
+
+_OBSTACLES = {
+    "obstacles_min": Param(3, 0, 16, "fewest obstacles", True),
+    "obstacles_max": Param(8, 0, 16, "most obstacles", True),
+    "circle_fraction": Param(0.5, 0.0, 1.0, "probability that an obstacle is a circle (else a rectangle)"),
+    "radius_min": Param(0.1, 0.05, 1.0, "circle radius range (m)"),
+    "radius_max": Param(0.3, 0.05, 1.0, "circle radius range (m)"),
+    "side_min": Param(0.2, 0.05, 2.0, "rectangle side range (m)"),
+    "side_max": Param(0.6, 0.05, 2.0, "rectangle side range (m)"),
+    "spread": Param(0.6, 0.0, 2.0, "obstacle centres within this lateral distance of the start-goal line (m)"),
+    "blocking_min": Param(1, 0, 16, "obstacles that must lie in the straight corridor", True),
+}
+_HOLES = {
+    "strips_min": Param(1, 0, 8, "fewest narrow strips", True),
+    "strips_max": Param(4, 0, 8, "most narrow strips", True),
+    "strip_width_min": Param(0.08, 0.02, 0.5, "strip width range (m)"),
+    "strip_width_max": Param(0.2, 0.02, 0.5, "strip width range (m)"),
+    "strip_length_min": Param(0.6, 0.1, 3.0, "strip length range (m)"),
+    "strip_length_max": Param(2.0, 0.1, 3.0, "strip length range (m)"),
+    "strip_yaw_spread": Param(0.6, 0.0, math.pi / 2, "strips lie across the way +- this (rad)"),
+    "patches_min": Param(0, 0, 4, "fewest patches (circles and squares)", True),
+    "patches_max": Param(2, 0, 4, "most patches", True),
+    "patch_size_min": Param(0.3, 0.05, 1.0, "patch diameter / side range (m)"),
+    "patch_size_max": Param(0.6, 0.05, 1.0, "patch diameter / side range (m)"),
+    "step_width": Param(0.2, 0.05, 0.4, "holes at most this wide can be stepped over (m); wider ones need a way round"),
+    "hole_clearance": Param(0.3, 0.15, 1.0, "half width of the way round a wide hole (m)"),
+    "hole_gap": Param(0.25, 0.1, 1.0, "least distance between holes, and from holes to obstacles (m)"),
+    "stance_clearance": Param(0.35, 0.25, 1.0, "least distance of the start and goals to a hole (m)"),
+}
+_ONE_GOAL = {
+    "distance_min": Param(1.5, 0.5, 6.0, "start-goal distance range (m)"),
+    "distance_max": Param(2.5, 0.5, 6.0, "start-goal distance range (m)"),
+}
+_SEQUENCE = {
+    "goals_min": Param(2, 1, 8, "fewest goals in the sequence", True),
+    "goals_max": Param(4, 1, 8, "most goals in the sequence", True),
+    "leg_min": Param(1.0, 0.5, 4.0, "distance range between consecutive goals (m)"),
+    "leg_max": Param(2.0, 0.5, 4.0, "distance range between consecutive goals (m)"),
+    "turn_max": Param(2.0, 0.0, math.pi, "heading change between legs at most this (rad)"),
+}
+
+
+def _mixed_params() -> dict[str, Param]:
+    p = {**_common(_SEQUENCE), **_OBSTACLES, **_HOLES}
+    p.update(obstacles_min=Param(2, 0, 16, "fewest obstacles", True), obstacles_max=Param(5, 0, 16, "most obstacles", True),
+             strips_max=Param(3, 0, 8, "most narrow strips", True), patches_max=Param(1, 0, 4, "most patches", True))
+    return p
+
+
+@dataclasses.dataclass
+class Draft:
+    """One draw of a scene (world frame, m / rad)."""
+
+    start: tuple[float, float]
+    yaw: float
+    goals: list[tuple[float, float]]
+    circles: list = dataclasses.field(default_factory=list)
+    rects: list = dataclasses.field(default_factory=list)
+    hole_circles: list = dataclasses.field(default_factory=list)
+    hole_rects: list = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass(frozen=True)
+class Family:
+    name: str
+    description: str
+    params: dict[str, Param]
+    draw: Callable[[np.random.Generator, dict], Draft]
+    obstacles: bool
+    holes: bool
+
+
+# ----------------------------------------------------------------------------------------------
+# drawing
+# ----------------------------------------------------------------------------------------------
+
+
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+
+
+def _n(rng: np.random.Generator, lo: int, hi: int) -> int:
+    return int(rng.integers(lo, hi + 1))
+
+
+def _along(a, b, t: float, v: float) -> tuple[np.ndarray, float]:
+    """The point at fraction t of segment a->b, shifted v to its left; and the segment heading."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = b - a
+    th = math.atan2(d[1], d[0])
+    return a + t * d + v * np.array([-math.sin(th), math.cos(th)]), th
+
+
+def _path(start, goals) -> list[tuple[np.ndarray, np.ndarray]]:
+    pts = [np.asarray(start, float)] + [np.asarray(g, float) for g in goals]
+    return list(zip(pts[:-1], pts[1:], strict=True))
+
+
+class _Infeasible(Exception):
+    """A draw that cannot be completed (an element found no place); the generator draws again."""
+
+
+def _place(rng, make: Callable[[], tuple], ok: Callable[[tuple], bool], tries: int = 50) -> tuple:
+    for _ in range(tries):
+        shape = make()
+        if ok(shape):
+            return shape
+    raise _Infeasible
+
+
+def _gap_ok(shape: tuple, others: list[tuple], gap: float) -> bool:
+    return all(G.shape_gap(shape, o) >= gap for o in others)
+
+
+def _points_clear(shape: tuple, points: np.ndarray, clearance: float) -> bool:
+    kind, g = shape
+    d = G.circle_distance(points, *g) if kind == "circle" else G.rect_distance(points, *g)
+    return bool(np.all(d >= clearance))
+
+
+def _add_obstacles(rng, p, d: Draft) -> None:
+    """Obstacles near the legs, each clear of the start and goals by half the corridor."""
+    legs = _path(d.start, d.goals)
+    points = np.asarray([d.start, *d.goals], float)
+
+    def make() -> tuple:
+        a, b = legs[int(rng.integers(len(legs)))]
+        c, _ = _along(a, b, _u(rng, 0.1, 0.9), _u(rng, -p["spread"], p["spread"]))
+        if rng.uniform() < p["circle_fraction"]:
+            return "circle", (tuple(c), _u(rng, p["radius_min"], p["radius_max"]))
+        side = (_u(rng, p["side_min"], p["side_max"]), _u(rng, p["side_min"], p["side_max"]))
+        return "rect", (tuple(c), side, _u(rng, -math.pi / 2, math.pi / 2))
+
+    for _ in range(_n(rng, p["obstacles_min"], p["obstacles_max"])):
+        kind, g = _place(rng, make, lambda s: _points_clear(s, points, p["corridor"] / 2 + G.CELL))
+        (d.circles if kind == "circle" else d.rects).append(g)
+
+
+def _add_holes(rng, p, d: Draft) -> None:
+    """Strips across the legs and patches near them, each hole_gap from the others and the obstacles and
+    stance_clearance from the start and goals."""
+    legs = _path(d.start, d.goals)
+    points = np.asarray([d.start, *d.goals], float)
+    placed = G.tagged(d.circles, d.rects)
+
+    def strip() -> tuple:
+        a, b = legs[int(rng.integers(len(legs)))]
+        c, th = _along(a, b, _u(rng, 0.25, 0.75), _u(rng, -0.3, 0.3))
+        size = (_u(rng, p["strip_width_min"], p["strip_width_max"]), _u(rng, p["strip_length_min"], p["strip_length_max"]))
+        return "rect", (tuple(c), size, th + _u(rng, -p["strip_yaw_spread"], p["strip_yaw_spread"]))
+
+    def patch() -> tuple:
+        a, b = legs[int(rng.integers(len(legs)))]
+        c, _ = _along(a, b, _u(rng, 0.2, 0.8), _u(rng, -0.5, 0.5))
+        size = _u(rng, p["patch_size_min"], p["patch_size_max"])
+        if rng.uniform() < 0.5:
+            return "circle", (tuple(c), size / 2)
+        return "rect", (tuple(c), (size, size), _u(rng, -math.pi / 2, math.pi / 2))
+
+    def ok(shape: tuple) -> bool:
+        return _points_clear(shape, points, p["stance_clearance"]) and _gap_ok(shape, placed, p["hole_gap"])
+
+    counts = (_n(rng, p["strips_min"], p["strips_max"]), _n(rng, p["patches_min"], p["patches_max"]))
+    for make, count in zip((strip, patch), counts, strict=True):
+        for _ in range(count):
+            kind, g = _place(rng, make, ok)
+            placed.append((kind, g))
+            (d.hole_circles if kind == "circle" else d.hole_rects).append(g)
+
+
+def _one_goal(rng, p) -> Draft:
+    th = _u(rng, -math.pi, math.pi)
+    dist = _u(rng, p["distance_min"], p["distance_max"])
+    return Draft((0.0, 0.0), th + _u(rng, -p["yaw_spread"], p["yaw_spread"]), [(dist * math.cos(th), dist * math.sin(th))])
+
+
+def _sequence(rng, p) -> Draft:
+    th = _u(rng, -math.pi, math.pi)
+    yaw = th + _u(rng, -p["yaw_spread"], p["yaw_spread"])
+    pos, goals = np.zeros(2), []
+    for _ in range(_n(rng, p["goals_min"], p["goals_max"])):
+        pos = pos + _u(rng, p["leg_min"], p["leg_max"]) * np.array([math.cos(th), math.sin(th)])
+        goals.append(tuple(pos))
+        th += _u(rng, -p["turn_max"], p["turn_max"])
+    return Draft((0.0, 0.0), yaw, goals)
+
+
+def _draw_obstacles(rng, p) -> Draft:
+    d = _one_goal(rng, p)
+    _add_obstacles(rng, p, d)
+    return d
+
+
+def _draw_holes(rng, p) -> Draft:
+    d = _one_goal(rng, p)
+    _add_holes(rng, p, d)
+    return d
+
+
+def _draw_mixed(rng, p) -> Draft:
+    d = _sequence(rng, p)
+    _add_obstacles(rng, p, d)
+    _add_holes(rng, p, d)
+    return d
+
+
+FAMILIES: dict[str, Family] = {
+    "random_obstacles": Family("random_obstacles", "start, one goal 1.5-2.5 m away, 3-8 circles and rotated rectangles between them",
+                               {**_common(_ONE_GOAL), **_OBSTACLES}, _draw_obstacles, True, False),
+    "random_holes": Family("random_holes", "start, one goal 1.5-2.5 m away, narrow rotated strips (0.08-0.2 m) and patches between them",
+                           {**_common(_ONE_GOAL), **_HOLES}, _draw_holes, False, True),
+    "random_mixed": Family("random_mixed", "a sequence of 2-4 goals with obstacles and holes along the way",
+                           _mixed_params(), _draw_mixed, True, True),
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# parameters, feasibility, the scenario mapping
+# ----------------------------------------------------------------------------------------------
+
+
+def get_family(name: str) -> Family:
+    if name not in FAMILIES:
+        raise UsageError(f"unknown family {name!r}; families: {', '.join(FAMILIES)}")
+    return FAMILIES[name]
+
+
+def resolve_params(name: str, given: Mapping[str, Any] | None = None) -> dict[str, float | int]:
+    """The family's defaults with ``given`` overrides, each checked against its range, min <= max checked."""
+    fam = get_family(name)
+    out = {k: p.default for k, p in fam.params.items()}
+    for k, v in (given or {}).items():
+        if k not in fam.params:
+            raise UsageError(f"{name}: unknown parameter {k!r}; parameters: {', '.join(fam.params)}")
+        out[k] = fam.params[k].parse(name, k, v)
+    for k in fam.params:
+        if k.endswith("_min") and k[:-4] + "_max" in out and out[k] > out[k[:-4] + "_max"]:
+            raise UsageError(f"{name}: {k} ({out[k]:g}) must not exceed {k[:-4]}_max ({out[k[:-4] + '_max']:g})")
+    return {k: (int(v) if fam.params[k].integer else float(v)) for k, v in out.items()}
+
+
+def parse_family_sets(pairs: list[str] | None) -> dict[str, str]:
+    out = {}
+    for pair in pairs or []:
+        if "=" not in pair or not pair.split("=", 1)[0].strip():
+            raise UsageError(f"--family-set takes KEY=VALUE (e.g. obstacles_max=5), got {pair!r}")
+        k, v = pair.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def check(sc: Any, p: Mapping[str, Any], *, obstacles: bool = True, holes: bool = True) -> list[str]:
+    """Why a scene (a :class:`stages.plan.scenario.Scenario`) is not feasible under the family parameters
+    ``p`` (corridor, step_width, hole_clearance, hole_gap, stance_clearance, blocking_min); [] if it is."""
+    why = []
+    goals = list(sc.goal_sequence) or [g for g in (sc.goal_mid, sc.goal_end) if g is not None]
+    points = [sc.start_xy, *goals]
+    holes_t = G.tagged(sc.step_circles, sc.step_rectangles)
+    obst_t = G.tagged(sc.circles, sc.rectangles)
+    if holes and holes_t:
+        wide = [h for h in holes_t if G.min_width(h) > p["step_width"]]
+        for i, a in enumerate(holes_t):
+            if any(G.shape_gap(a, b) < p["hole_gap"] for b in holes_t[i + 1:]) or any(
+                    G.shape_gap(a, b) < p["hole_gap"] for b in obst_t):
+                why.append(f"a hole is closer than {p['hole_gap']:g} m to another hole or an obstacle")
+                break
+        near = G.shapes_distance(np.asarray(points, float), sc.step_circles, sc.step_rectangles)
+        if np.any(near < p["stance_clearance"]):
+            why.append(f"the start or a goal is within {p['stance_clearance']:g} m of a hole")
+        if wide and not G.corridor_connected(points, p["corridor"] / 2, sc.circles, sc.rectangles,
+                                             extra=[(h, p["hole_clearance"]) for h in wide]):
+            why.append(f"no way round the holes wider than {p['step_width']:g} m")
+    if obstacles and obst_t:
+        if not G.corridor_connected(points, p["corridor"] / 2, sc.circles, sc.rectangles):
+            why.append(f"no free corridor {p['corridor']:g} m wide joins the start and the goals")
+        if p.get("blocking_min", 0) > 0:
+            blocking = 0
+            for a, b in zip(points[:-1], points[1:], strict=True):
+                seg = np.linspace(a, b, 200)
+                d = np.stack([G.shapes_distance(seg, [c], []) for c in sc.circles]
+                             + [G.shapes_distance(seg, [], [r]) for r in sc.rectangles], 0)
+                blocking += int(np.sum(d.min(1) < p["corridor"] / 2))
+            if blocking < p["blocking_min"]:
+                why.append(f"fewer than {p['blocking_min']} obstacles lie in the straight corridor")
+    return why
+
+
+def _round(v: Any) -> Any:
+    if isinstance(v, float | np.floating):
+        return round(float(v), _DIGITS) + 0.0
+    if isinstance(v, list | tuple | np.ndarray):
+        return [_round(x) for x in v]
+    return v
+
+
+def _raw(name: str, seed: int, p: Mapping[str, Any], d: Draft) -> dict[str, Any]:
+    length = sum(float(np.linalg.norm(b - a)) for a, b in _path(d.start, d.goals))
+    raw: dict[str, Any] = {
+        "name": f"{name} {seed}",
+        "description": f"generated: family {name}, seed {seed}",
+        "horizon_s": float(p["horizon_s"]),
+        "start": {"pose": "standing", "xy": _round(d.start), "yaw": _round(d.yaw)},
+        "goals": ({"end": _round(d.goals[0])} if len(d.goals) == 1 else {"sequence": _round(d.goals)})
+        | {"reach_tolerance": float(p["reach_tolerance"])},
+    }
+    if d.circles or d.rects:
+        raw["obstacles"] = {k: v for k, v in (
+            ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.circles]),
+            ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.rects])) if v}
+    if d.hole_circles or d.hole_rects:
+        raw["step_obstacles"] = {k: v for k, v in (
+            ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.hole_circles]),
+            ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.hole_rects])) if v}
+    raw["mpc"] = {"duration_s": float(round(5.0 + p["seconds_per_m"] * length))}
+    return raw
+
+
+@functools.cache
+def _mpc_sections() -> dict[str, Any]:
+    from stages.plan.scenario import load_scenario
+
+    base = load_scenario(MPC_BASE).raw
+    out = {k: base[k] for k in _PLANNER_SECTIONS if k in base}
+    out["mpc"] = {k: v for k, v in base.get("mpc", {}).items() if k != "goal_repeats"}
+    return out
+
+
+def with_planner_sections(raw: dict[str, Any], mode: str) -> dict[str, Any]:
+    """MPC: the planner sections of MPC_BASE (the scene keeps its own MPC duration); open loop: as is."""
+    if mode != "mpc":
+        return raw
+    sec = copy.deepcopy(_mpc_sections())
+    mpc = {**sec.pop("mpc"), **raw["mpc"]}
+    out = {**raw, **sec, "mpc": mpc}
+    out["description"] = raw["description"] + f", MPC settings of {MPC_BASE}"
+    return out
+
+
+def generate(name: str, seed: int, params: Mapping[str, Any] | None = None, *, mode: str = "open_loop") -> dict[str, Any]:
+    """The scenario mapping of ``name`` for ``seed`` (deterministic); UsageError if no feasible draw.
+
+    ``mode`` (open_loop | mpc) only selects the planner sections (see the module docstring); the
+    geometry of a seed is the same in both."""
+    from stages.plan.scenario import parse_scenario
+
+    fam = get_family(name)
+    p = resolve_params(name, params)
+    rng = np.random.default_rng([int(seed), zlib.crc32(name.encode())])
+    last: list[str] = []
+    for _ in range(MAX_DRAWS):
+        try:
+            draft = fam.draw(rng, p)
+        except _Infeasible:
+            last = ["an obstacle or hole found no place clear of the start, the goals and the other holes"]
+            continue
+        raw = _raw(name, seed, p, draft)
+        last = check(parse_scenario(raw, f"{name} seed {seed}"), p, obstacles=fam.obstacles, holes=fam.holes)
+        if not last:
+            return with_planner_sections(raw, mode)
+    raise UsageError(f"{name} seed {seed}: no feasible scene in {MAX_DRAWS} draws with these parameters "
+                     f"(last: {last[0]}); ask for fewer or smaller obstacles/holes or longer distances")

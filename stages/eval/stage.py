@@ -1,0 +1,121 @@
+"""The eval stage as a library: check the outputs, reuse finished runs (``--resume``), run the rest,
+aggregate, and write the evaluation artifact, the markdown summary and the PNG grid.
+
+``run(target, jobs, settings, out, ...)`` is what ``gmmloco eval`` calls after expanding the jobs
+(:mod:`stages.eval.jobs`). The fingerprint that ``--resume`` compares covers the target (scenario
+mapping or family + parameters), the settings (mode, delay, --set, duration, VAE, policy, start) and the
+sha256 of the input artifacts; the seeds are not part of it, so a resumed eval may add seeds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from stages import artifact, shipped
+from stages.errors import UsageError
+from stages.eval import report
+from stages.eval.aggregate import summarise
+from stages.eval.jobs import Job, Target
+from stages.eval.runner import run_jobs
+from stages.eval.store import RunStore, read_evaluation, write_evaluation
+
+Progress = Callable[[int, int, str], None]
+
+
+def outputs(out: str | Path) -> dict[str, Path]:
+    out = Path(out)
+    return {"out": out, "summary": out.with_suffix(".md"), "plot": out.with_suffix(".png")}
+
+
+def input_paths(target: Target, settings: Mapping[str, Any], jobs: Sequence[Job]) -> dict[str, Path]:
+    """The artifacts the runs read (execute's defaults: MPC the no-contact AR VAE, open loop the scenario's)."""
+    mpc = settings["mode"] == "mpc"
+    scenario_vae = target.scenario.vae if target.scenario is not None else None
+    vae, _ = shipped.vae_path(settings["vae"] or ("autoregressive-nocontact" if mpc else (scenario_vae or "autoregressive")))
+    paths = {"policy": shipped.policy_path(settings["policy"]), "vae": vae}
+    if any(j.start != "standing" for j in jobs):
+        paths["dataset"] = Path(settings["dataset"]) if settings["dataset"] else shipped.shipped(shipped.DATASET)
+    return paths
+
+
+def fingerprint(target: Target, settings: Mapping[str, Any], inputs: Mapping[str, Path]) -> str:
+    doc = {"target": target.identity(), "settings": dict(settings),
+           "inputs": {k: artifact.sha256_file(p) for k, p in sorted(inputs.items())}}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
+
+
+def _reusable(store: RunStore, out: Path, fp: str, resume: bool, force: bool) -> dict[int, dict]:
+    """Finished runs to keep (checks what --resume / --force allow)."""
+    if store.exists() and not store.records() and not resume:
+        store.remove()  # stopped before finishing a run: nothing worth keeping
+    if store.exists() and not (resume or force):
+        raise UsageError(f"{store.dir} holds the finished runs of an interrupted eval; pass --resume to continue it "
+                         "or --force to start over")
+    if force and not resume:
+        store.remove()
+        return {}
+    done: dict[int, dict] = {}
+    if resume and store.exists():
+        if store.fingerprint() != fp:
+            raise UsageError(f"--resume: {store.dir} was started with other settings, scenario or input artifacts; "
+                             "rerun with those or pass --force to start over")
+        done.update(store.records())
+    if resume and out.exists():
+        ev = read_evaluation(out)
+        if ev["fingerprint"] != fp:
+            raise UsageError(f"--resume: {out} was made with other settings, scenario or input artifacts; "
+                             "rerun with those or pass --force to replace it")
+        for r in ev["records"]:
+            done.setdefault(int(r["seed"]), r)
+    return done
+
+
+def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: str | Path, *, workers: int | None = None,
+        ray_address: str | None = None, resume: bool = False, force: bool = False, progress: Progress | None = None,
+        command: str | None = None) -> dict[str, Any]:
+    """Run (or resume) the eval; returns {aggregate, records, reused, ran, wall_seconds, out, summary, plot}."""
+    t0 = time.perf_counter()
+    paths = outputs(out)
+    out = paths["out"]
+    for p in paths.values():
+        artifact.check_output(p, force=force or resume)
+    inputs = input_paths(target, settings, jobs)
+    fp = fingerprint(target, settings, inputs)
+    store = RunStore(out)
+    old = _reusable(store, out, fp, resume, force)
+    done = {j.seed: old[j.seed] for j in jobs if j.seed in old and old[j.seed].get("key") == j.key}
+    todo = [j for j in jobs if j.seed not in done]
+    store.begin(fp, dict(settings))
+    for rec in done.values():
+        store.save(rec)
+    reused = len(done)
+    if progress:
+        progress(len(done), len(jobs), "")
+
+    def on_record(rec: dict[str, Any]) -> None:
+        store.save(rec)
+        done[rec["seed"]] = rec
+        if progress:
+            ok = sum(bool(r["success"]) for r in done.values())
+            progress(len(done), len(jobs), f"success {ok}/{len(done)}, seed {rec['seed']}: "
+                                           + ("ok" if rec["success"] else "; ".join(rec["failures"])))
+
+    run_jobs(todo, settings, on_record, workers=workers, ray_address=ray_address)
+    records = [done[j.seed] for j in jobs]
+    agg = summarise(records, settings["mode"])
+    used = {k: v for r in records for k, v in r.get("inputs", {}).items()}
+    manifest = artifact.make_manifest("evaluation", config=dict(settings), seed=jobs[0].seed,
+                                      inputs={**inputs, **used}, command=command)
+    title = f"eval {target.name} ({settings['mode']})"
+    write_evaluation(out, manifest, records, agg, settings=dict(settings), fingerprint=fp,
+                     target={"kind": target.kind, **target.identity()}, force=True)
+    report.write_markdown(paths["summary"], report.markdown(title, manifest.command, agg, records), force=True)
+    report.plot_grid(paths["plot"], records, title=title, force=True)
+    store.remove()
+    return {"aggregate": agg, "records": records, "reused": reused, "ran": len(todo),
+            "wall_seconds": time.perf_counter() - t0, **{k: str(v) for k, v in paths.items()}}
