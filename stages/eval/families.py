@@ -183,7 +183,7 @@ class _Infeasible(Exception):
     """A draw that cannot be completed (an element found no place); the generator draws again."""
 
 
-def _place(rng, make: Callable[[], tuple], ok: Callable[[tuple], bool], tries: int = 50) -> tuple:
+def _place(rng, make: Callable[[], tuple], ok: Callable[[tuple], bool], tries: int = 30) -> tuple:
     for _ in range(tries):
         shape = make()
         if ok(shape):
@@ -192,11 +192,13 @@ def _place(rng, make: Callable[[], tuple], ok: Callable[[tuple], bool], tries: i
 
 
 def _gap_ok(shape: tuple, others: list[tuple], gap: float) -> bool:
-    return all(G.shape_gap(shape, o) >= gap for o in others)
+    return all(G.apart(shape, o, gap) for o in others)
 
 
 def _points_clear(shape: tuple, points: np.ndarray, clearance: float) -> bool:
     kind, g = shape
+    if np.min(np.linalg.norm(points - np.asarray(g[0]), axis=1)) - G.bound_radius(shape) >= clearance:
+        return True
     d = G.circle_distance(points, *g) if kind == "circle" else G.rect_distance(points, *g)
     return bool(np.all(d >= clearance))
 
@@ -343,8 +345,7 @@ def check(sc: Any, p: Mapping[str, Any], *, obstacles: bool = True, holes: bool 
     if holes and holes_t:
         wide = [h for h in holes_t if G.min_width(h) > p["step_width"]]
         for i, a in enumerate(holes_t):
-            if any(G.shape_gap(a, b) < p["hole_gap"] for b in holes_t[i + 1:]) or any(
-                    G.shape_gap(a, b) < p["hole_gap"] for b in obst_t):
+            if not all(G.apart(a, b, p["hole_gap"]) for b in [*holes_t[i + 1:], *obst_t]):
                 why.append(f"a hole is closer than {p['hole_gap']:g} m to another hole or an obstacle")
                 break
         near = G.shapes_distance(np.asarray(points, float), sc.step_circles, sc.step_rectangles)

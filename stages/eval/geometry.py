@@ -7,6 +7,7 @@ rectangles ``((x, y), (sx, sy), yaw)`` (full side lengths, m; yaw rad). Everythi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -41,6 +42,10 @@ def shapes_distance(xy: np.ndarray, circles: Sequence = (), rects: Sequence = ()
     for c, s, yaw in rects:
         out = np.minimum(out, rect_distance(xy, c, s, yaw))
     return out
+
+
+def _distance(kind: str, g: tuple, xy: np.ndarray) -> np.ndarray:
+    return circle_distance(xy, *g) if kind == "circle" else rect_distance(xy, *g)
 
 
 def rect_corners(center: Sequence[float], size: Sequence[float], yaw: float) -> np.ndarray:
@@ -78,6 +83,19 @@ def shape_gap(a: tuple, b: tuple) -> float:
     return max(0.0, float(min(da, db)))
 
 
+def apart(a: tuple, b: tuple, gap: float) -> bool:
+    """shape_gap(a, b) >= gap, answered from the bounding circles where they are far enough apart."""
+    if math.dist(a[1][0], b[1][0]) - bound_radius(a) - bound_radius(b) >= gap:
+        return True
+    return shape_gap(a, b) >= gap
+
+
+def bound_radius(shape: tuple) -> float:
+    """Radius of the shape's bounding circle about its centre (m)."""
+    kind, g = shape
+    return float(g[1]) if kind == "circle" else 0.5 * math.hypot(*g[1])
+
+
 def tagged(circles: Sequence = (), rects: Sequence = ()) -> list[tuple]:
     """Scenario shape tuples -> [("circle", ...), ("rect", ...)] for :func:`shape_gap`."""
     return [("circle", c) for c in circles] + [("rect", r) for r in rects]
@@ -90,38 +108,32 @@ def min_width(shape: tuple) -> float:
 
 
 def corridor_connected(points: Sequence[Sequence[float]], clearance: float, circles: Sequence = (),
-                       rects: Sequence = (), margin: float = 2.0, extra: Sequence[tuple[tuple, float]] = ()) -> bool:
+                       rects: Sequence = (), margin: float = 1.5, extra: Sequence[tuple[tuple, float]] = ()) -> bool:
     """Whether a disc of radius ``clearance`` (m) fits at every point and can move between all of them
-    without touching a shape, i.e. a free corridor at least 2 * clearance wide joins them. ``extra`` adds
-    tagged shapes (see :func:`tagged`) with their own clearance: [(shape, clearance m)].
+    without touching a shape, staying within ``margin`` (m) of the points' bounding box: a free corridor
+    at least 2 * clearance wide joins them there. ``extra`` adds tagged shapes (see :func:`tagged`) with
+    their own clearance: [(shape, clearance m)].
 
-    Tested on a CELL grid over the points and shapes grown by ``margin``, 8-connected, asking every cell
-    on the path for its clearance + CELL / sqrt(2) (so the continuous path between cell centres keeps the
-    clearance). Without shapes every set of points is connected.
+    Tested on a CELL grid, 8-connected, asking every cell on the path for its clearance + CELL / sqrt(2)
+    (so the continuous path between cell centres keeps the clearance).
     """
     pts = np.asarray(points, float).reshape(-1, 2)
     blockers = [(s, clearance) for s in tagged(circles, rects)] + list(extra)
-    if not blockers:
-        return True
-    extent = [pts]
-    for (kind, g), _ in blockers:
-        extent.append(np.asarray(g[0], float)[None] + [[-g[1], -g[1]], [g[1], g[1]]] if kind == "circle" else rect_corners(*g))
-    allp = np.concatenate(extent, 0)
-    lo, hi = allp.min(0) - margin, allp.max(0) + margin
+    lo, hi = pts.min(0) - margin, pts.max(0) + margin
     n = np.ceil((hi - lo) / CELL).astype(int) + 1
     gx, gy = lo[0] + CELL * np.arange(n[0]), lo[1] + CELL * np.arange(n[1])
-    grid = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1)
-
-    def clear(xy: np.ndarray, slack: float) -> np.ndarray:
-        ok = np.ones(xy.shape[:-1], bool)
-        for (kind, g), c in blockers:
-            d = circle_distance(xy, *g) if kind == "circle" else rect_distance(xy, *g)
-            ok &= d >= c + slack
-        return ok
-
-    if not np.all(clear(pts, 0.0)):
-        return False
-    labels, _ = ndimage.label(clear(grid, CELL / np.sqrt(2)), structure=np.ones((3, 3), int))
+    free = np.ones(n, bool)
+    for (kind, g), c in blockers:
+        if _distance(kind, g, pts).min() < c:
+            return False
+        reach = (g[1] if kind == "circle" else 0.5 * math.hypot(*g[1])) + c + CELL
+        i0, j0 = np.maximum(np.floor((np.asarray(g[0]) - reach - lo) / CELL).astype(int), 0)
+        i1, j1 = np.minimum(np.ceil((np.asarray(g[0]) + reach - lo) / CELL).astype(int) + 1, n)
+        if i0 >= i1 or j0 >= j1:
+            continue  # the shape is outside the grid
+        win = np.stack(np.meshgrid(gx[i0:i1], gy[j0:j1], indexing="ij"), -1)
+        free[i0:i1, j0:j1] &= _distance(kind, g, win) >= c + CELL / np.sqrt(2)
+    labels, _ = ndimage.label(free, structure=np.ones((3, 3), int))
     idx = np.rint((pts - lo) / CELL).astype(int)
     lab = labels[idx[:, 0], idx[:, 1]]
     return bool(lab[0] != 0 and np.all(lab == lab[0]))

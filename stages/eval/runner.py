@@ -25,6 +25,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import shutil
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from importlib.util import find_spec
@@ -234,6 +235,13 @@ def worker_env(workers: int, gpu: bool, *, ray: bool = False) -> dict[str, str]:
     return env
 
 
+def _use_compile_cache() -> None:
+    """The persistent compilation cache for runs in this process (JAX reads the variable when imported)."""
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", compile_cache_dir())
+    if "jax" in sys.modules:
+        sys.modules["jax"].config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+
+
 def _init_worker(env: Mapping[str, str]) -> None:
     os.environ.update(env)
 
@@ -257,7 +265,7 @@ def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
     if workers == 1:
-        os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", compile_cache_dir())
+        _use_compile_cache()
         for job in jobs:
             on_record(run_job(job.to_dict(), settings))
         return
