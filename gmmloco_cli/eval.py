@@ -73,6 +73,9 @@ def eval_cmd(
                 "duration_s": duration}
     target = J.resolve_target(scenario, family_sets)
     seed_list = J.parse_seeds(seeds, num)
+    out = out or Path("runs") / f"eval-{target.stem}-{mode}.h5"
+    if not scenes_only:
+        S.check_outputs(out, resume=resume, force=force)
     jobs = J.expand(target, seed_list, mode=mode, start=start, dataset=dataset or shipped(DATASET))
     first = jobs[0]
     runner.resolve(parse_scenario(first.scenario, f"{target.name} seed {first.seed}"), first.seed, settings)
@@ -84,7 +87,6 @@ def eval_cmd(
         if scenes_only:
             emit({"scenes": len(jobs), "folder": str(write_scene)}, as_json=as_json, title="eval --scenes-only")
             return
-    out = out or Path("runs") / f"eval-{target.stem}-{mode}.h5"
     where = f"Ray ({ray_address})" if ray_address else f"{min(workers or runner.cpu_count(), len(jobs))} local worker(s)"
     log(f"eval: {target.name} ({mode}), {len(jobs)} seeds ({seed_list[0]}..{seed_list[-1]}), {where} -> {out}")
     command = " ".join(shlex.quote(a) for a in ["gmmloco", *sys.argv[1:]])

@@ -28,7 +28,7 @@ import yaml
 
 from stages.errors import UsageError
 from stages.eval import families as F
-from stages.plan.scenario import Scenario, load_scenario, parse_scenario
+from stages.plan.scenario import Scenario, builtin_paths, load_scenario, parse_scenario
 from stages.plan.start import sample_cases
 
 DEFAULT_SEEDS = "0-9"
@@ -99,11 +99,12 @@ def resolve_target(text: str, family_sets: list[str] | None = None) -> Target:
     except UsageError as exc:
         if Path(text).suffix or Path(text).exists():
             raise
-        from stages.plan.scenario import builtin_paths
-
         raise UsageError(f"unknown scenario or family {text!r}; families: {', '.join(F.FAMILIES)}; built-in scenarios: "
                          f"{', '.join(builtin_paths())}; or give a scenario file") from exc
-    stem = Path(text).stem if Path(text).suffix else re.sub(r"[^a-z0-9]+", "_", sc.name.lower()).strip("_")
+    if Path(text).suffix or text not in builtin_paths():
+        stem = Path(text).stem if Path(text).suffix else re.sub(r"[^a-z0-9]+", "_", sc.name.lower()).strip("_")
+    else:
+        stem = text
     return Target("scenario", sc.name, stem, scenario=sc)
 
 

@@ -49,13 +49,21 @@ def fingerprint(target: Target, settings: Mapping[str, Any], inputs: Mapping[str
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
 
-def _reusable(store: RunStore, out: Path, fp: str, resume: bool, force: bool) -> dict[int, dict]:
-    """Finished runs to keep (checks what --resume / --force allow)."""
+def check_outputs(out: str | Path, *, resume: bool = False, force: bool = False) -> None:
+    """Fail before any work if an output exists (without --force / --resume) or finished runs of an
+    interrupted eval would be thrown away (without --resume / --force)."""
+    for p in outputs(out).values():
+        artifact.check_output(p, force=force or resume)
+    store = RunStore(out)
     if store.exists() and not store.records() and not resume:
         store.remove()  # stopped before finishing a run: nothing worth keeping
     if store.exists() and not (resume or force):
         raise UsageError(f"{store.dir} holds the finished runs of an interrupted eval; pass --resume to continue it "
                          "or --force to start over")
+
+
+def _reusable(store: RunStore, out: Path, fp: str, resume: bool, force: bool) -> dict[int, dict]:
+    """Finished runs to keep (after :func:`check_outputs`)."""
     if force and not resume:
         store.remove()
         return {}
@@ -82,8 +90,7 @@ def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: s
     t0 = time.perf_counter()
     paths = outputs(out)
     out = paths["out"]
-    for p in paths.values():
-        artifact.check_output(p, force=force or resume)
+    check_outputs(out, resume=resume, force=force)
     inputs = input_paths(target, settings, jobs)
     fp = fingerprint(target, settings, inputs)
     store = RunStore(out)
