@@ -78,7 +78,7 @@ def eval_cmd(
         S.check_outputs(out, resume=resume, force=force)
     jobs = J.expand(target, seed_list, mode=mode, start=start, dataset=dataset or shipped(DATASET))
     first = jobs[0]
-    runner.resolve(parse_scenario(first.scenario, f"{target.name} seed {first.seed}"), first.seed, settings)
+    runner.resolve(parse_scenario(first.scenario, f"{target.name} seed {first.seed}"), first.seed, first.start, settings)
     if write_scene is not None:
         replay = _replay_args(settings)
         for j in jobs:

@@ -22,18 +22,22 @@ class FakeStage:
     def __init__(self, kill_at=None):
         self.calls, self.kill_at = [], kill_at
 
-    def resolve_config(self, sc, mode, config_file=None, sets=(), options=None):
+    def resolve_config(self, sc, *, mode=None, config_file=None, sets=None, options=None):
         if "iterations=oops" in sets:
             from stages.errors import UsageError
 
             raise UsageError("--set iterations: expected an integer, got 'oops'")
-        return {"mode": mode, **(options or {})}
+        return {"execute": {"mode": mode, "vae": "", **(options or {})}, "plan": {}}
 
-    def load_inputs(self, sc, cfg, policy=None, vae=None, dataset=None, start="standing"):
+    def vae_choice(self, ex, sc):
+        return "autoregressive-nocontact" if ex["mode"] == "mpc" else "autoregressive"
+
+    def load_inputs(self, sc, cfg, *, policy=None, plan=None, dataset=None):
         return SimpleNamespace(scenario=sc, paths={"policy": POLICY})
 
-    def run(self, cfg, inputs, progress=None):
-        seed, sc = cfg["seed"], inputs.scenario
+    def run(self, cfg, inputs, *, progress=None):
+        ex, sc = cfg["execute"], inputs.scenario
+        seed = ex["seed"]
         if seed == self.kill_at:
             raise KeyboardInterrupt  # as a Ctrl-C (or a kill) in the middle of this run
         self.calls.append(seed)
@@ -47,7 +51,7 @@ class FakeStage:
         collisions = np.zeros(T, int)
         collisions[10:12] = 1 if seed % 4 == 1 else 0
         visited = len(scene.goals) if seed % 4 != 3 else 0
-        metrics = {"scenario": sc.name, "mode": cfg["mode"], "duration_s": 0.58, "goals_reached": visited,
+        metrics = {"scenario": sc.name, "mode": ex["mode"], "duration_s": 0.58, "goals_reached": visited,
                    "goals_total": len(scene.goals), "goals_visited": visited, "time_all_goals_s": 0.5 if visited else None,
                    "final_goal_error_m": float(np.linalg.norm(xy[-1] - goal)), "fell": seed % 4 == 2,
                    "collisions": int(seed % 4 == 1), "collision_steps": int(collisions.sum()), "step_obstacle_contacts": 0,
@@ -61,7 +65,7 @@ class FakeStage:
 def fake(monkeypatch):
     def install(**kw):
         stage = FakeStage(**kw)
-        monkeypatch.setattr(runner, "_stage", lambda: stage)
+        monkeypatch.setattr(runner, "execute_stage", stage)
         return stage
 
     return install

@@ -37,10 +37,12 @@ import numpy as np
 from stages.errors import GmmlocoError, UsageError
 from stages.eval.aggregate import failures
 from stages.eval.jobs import Job
+from stages.execute import stage as execute_stage
 from stages.execute.metrics import in_step_obstacle
 from stages.plan.scenario import parse_scenario
 
-#: metrics a record keeps (besides plan_seconds); the execute contract's names
+#: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them;
+#: final_goal_error_m is recomputed against the goal an open-loop plan heads for (Scenario.active_end_goal)
 METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "time_all_goals_s",
                "final_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "base_pos_err_m",
                "mean_plan_seconds", "wall_seconds", "realtime_factor")
@@ -60,85 +62,35 @@ def default_settings() -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------------
 
 
-def _stage() -> Any:
-    """The execute stage API (``stages.execute.stage``), or the temporary adapter until it exists."""
-    try:
-        from stages.execute import stage
-    except ImportError:
-        return _legacy_stage()
-    return stage
+def delay_options(delay: str) -> dict[str, Any]:
+    """``--delay N | auto`` -> execute options (as ``gmmloco execute --delay``)."""
+    return {"mpc.delay_mode": "auto"} if delay == "auto" else {"mpc.delay": int(delay), "mpc.delay_mode": "fixed"}
 
 
-def _legacy_stage() -> Any:
-    """TEMPORARY adapter over the current execute code (gmmloco_cli/execute.py's logic) with the API of
-    ``stages.execute.stage`` (resolve_config / load_inputs / run); delete when that module lands."""
-    from types import SimpleNamespace
+def resolve(sc: Any, seed: int, start: str, settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The execute + plan config of one job (UsageError for bad settings; the CLI checks the first job early)."""
+    options = {"seed": seed, "duration_s": settings["duration_s"], "vae": settings["vae"], "start": start,
+               **delay_options(settings["delay"])}
+    return execute_stage.resolve_config(sc, mode=settings["mode"], config_file=settings["config_file"],
+                                        sets=list(settings["sets"]), options=options)
 
+
+def input_paths(jobs: Sequence[Job], settings: Mapping[str, Any]) -> dict[str, Path]:
+    """The artifacts the runs read (for the fingerprint; the records carry what each run loaded)."""
     from stages import shipped
-    from stages.config import merge, parse_set
-    from stages.execute import run as X
-    from stages.plan import stage as plan_stage
-    from stages.plan.planner import Planner
-    from stages.plan.start import make_start, parse_start
-    from stages.policy.store import load_policy
-    from stages.vae import load_latent_model
 
-    def resolve_config(sc, mode, config_file=None, sets=(), options=None):
-        o = options or {}
-        delay = -1 if str(o.get("delay", "15")) == "auto" else int(o.get("delay", 15))
-        cfg = merge(X.default_config(), {"mode": mode, "seed": int(o.get("seed", 0)),
-                                         "duration_s": float(o.get("duration_s") or 0.0), "mpc": {"delay": delay}})
-        if "iterations" in parse_set(sets):
-            cfg["mpc"]["iterations"] = int(parse_set(sets)["iterations"])
-        X.check_config(cfg)
-        return {**cfg, "sets": list(sets), "config_file": config_file}
-
-    def load_inputs(sc, cfg, policy=None, vae=None, dataset=None, start="standing"):
-        mpc = cfg["mode"] == "mpc"
-        vae_file, _ = shipped.vae_path(vae or ("autoregressive-nocontact" if mpc else (sc.vae or "autoregressive")))
-        paths = {"policy": shipped.policy_path(policy), "vae": vae_file}
-        model = load_latent_model(vae_file)
-        opts = {"seed": cfg["seed"], **({"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"]} if mpc else {})}
-        pcfg = plan_stage.resolve_config(sc, model.kind, config_file=cfg["config_file"], sets=cfg["sets"], options=opts)
-        joint0, ds = None, Path(dataset) if dataset else shipped.shipped(shipped.DATASET)
-        st, _ = make_start(start, sc.start_xy, sc.start_yaw, ds if start != "standing" else None)
-        if start != "standing":
-            from stages.dataset.layout import open_dataset
-
-            paths["dataset"] = ds
-            _, name, step = parse_start(start)
-            with open_dataset(ds) as d:
-                joint0 = d.load(name, ("joint_pos",))["joint_pos"][step]
-        return SimpleNamespace(scenario=sc, policy=load_policy(paths["policy"]), model=model, plan_cfg=pcfg, start=st,
-                               joint0=joint0, paths=paths)
-
-    def run(cfg, inputs, progress=None):
-        sc, m = inputs.scenario, inputs.model
-        if cfg["mode"] == "mpc":
-            planner = Planner(m, plan_stage.planner_spec(inputs.plan_cfg, m.kind, plan_stage.horizon_steps(inputs.plan_cfg, m.dt)))
-            out = X.run_mpc(inputs.policy, sc, inputs.start, planner, inputs.plan_cfg, cfg, joint_pos0=inputs.joint0)
-        else:
-            res = plan_stage.run(inputs.plan_cfg, {"model": m, "scenario": sc, "start": inputs.start})
-            out = X.run_open_loop(inputs.policy, sc, inputs.start, res.result.best_abs, cfg, joint_pos0=inputs.joint0,
-                                  plan_seconds=res.metrics["plan_seconds"])
-        goals, idx, inside, seen, t_all = out.scene.goals, 0, False, set(), None
-        for k, xy in enumerate(out.log["base_pos"][1:, :2]):  # the execute bookkeeping, replayed
-            before = idx
-            idx, inside, hit = X.goal_step(goals, idx, inside, xy, sc.reach_tolerance) if goals else (0, False, False)
-            seen |= {before} if hit else set()
-            t_all = (k + 1) * 0.02 if t_all is None and goals and len(seen) == len(goals) else t_all
-        end = sc.active_end_goal
-        out.metrics.update(goals_visited=len(seen), time_all_goals_s=t_all, plan_seconds=[r.plan_seconds for r in out.replans],
-                           final_goal_error_m=None if end is None else float(np.linalg.norm(out.log["base_pos"][-1, :2] - end)))
-        return out
-
-    return SimpleNamespace(resolve_config=resolve_config, load_inputs=load_inputs, run=run)
+    job = jobs[0]
+    sc = parse_scenario(job.scenario, f"seed {job.seed}")
+    ex = resolve(sc, job.seed, job.start, settings)["execute"]
+    paths = {"policy": shipped.policy_path(settings["policy"]), "vae": shipped.vae_path(execute_stage.vae_choice(ex, sc))[0]}
+    if any(j.start != "standing" for j in jobs):
+        paths["dataset"] = Path(settings["dataset"]) if settings["dataset"] else shipped.shipped(shipped.DATASET)
+    return paths
 
 
-def resolve(sc: Any, job_seed: int, settings: Mapping[str, Any]) -> Any:
-    """The execute config of one job (UsageError for bad settings; the CLI checks the first job early)."""
-    return _stage().resolve_config(sc, mode=settings["mode"], config_file=settings["config_file"], sets=list(settings["sets"]),
-                                   options={"seed": job_seed, "delay": settings["delay"], "duration_s": settings["duration_s"]})
+#: models loaded by this process, by path: runs reuse them, and with them the compiled planners
+#: that stages.execute.planning caches per model
+_MODELS: dict[str, Any] = {}
 
 
 def _jsonable(v: Any) -> Any:
@@ -165,8 +117,10 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
     lg, m = out.log, out.metrics
     metrics = {k: m.get(k) for k in METRIC_KEYS}
     metrics["plan_seconds"] = [float(s) for s in m.get("plan_seconds") or [r.plan_seconds for r in out.replans]]
-    metrics = _jsonable(metrics)
     base = np.asarray(lg["base_pos"], float)[:, :2]
+    end = sc.active_end_goal  # the goal an open-loop plan heads for (a sequence's first goal)
+    metrics["final_goal_error_m"] = None if end is None or not len(base) else float(np.linalg.norm(base[-1] - end))
+    metrics = _jsonable(metrics)
     hit = np.asarray(lg["collisions"]) > 0
     holes = in_step_obstacle(out.scene, np.asarray(lg["feet_pos"], float)) & (np.asarray(lg["contact"]) > 0.5)
     why = failures(metrics, mode, sc.reach_tolerance)
@@ -183,11 +137,11 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
 def run_job(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
     """One eval run (in a worker): ``job`` is :meth:`Job.to_dict`, ``settings`` as :func:`default_settings`."""
     sc = parse_scenario(job["scenario"], f"{job['scenario'].get('name', '?')} (seed {job['seed']})")
-    stage = _stage()
-    cfg = resolve(sc, int(job["seed"]), settings)
-    inputs = stage.load_inputs(sc, cfg, policy=settings["policy"], vae=settings["vae"], dataset=settings["dataset"],
-                               start=job["start"])
-    out = stage.run(cfg, inputs)
+    cfg = resolve(sc, int(job["seed"]), job["start"], settings)
+    inputs = execute_stage.load_inputs(sc, cfg, policy=settings["policy"], dataset=settings["dataset"])
+    if getattr(inputs, "model", None) is not None:
+        inputs.model = _MODELS.setdefault(str(inputs.paths["vae"]), inputs.model)
+    out = execute_stage.run(cfg, inputs)
     return record_of(out, job, sc, settings["mode"], inputs.paths)
 
 

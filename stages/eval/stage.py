@@ -16,12 +16,12 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from stages import artifact, shipped
+from stages import artifact
 from stages.errors import UsageError
 from stages.eval import report
 from stages.eval.aggregate import summarise
 from stages.eval.jobs import Job, Target
-from stages.eval.runner import run_jobs
+from stages.eval.runner import input_paths, run_jobs
 from stages.eval.store import RunStore, read_evaluation, write_evaluation
 
 Progress = Callable[[int, int, str], None]
@@ -30,17 +30,6 @@ Progress = Callable[[int, int, str], None]
 def outputs(out: str | Path) -> dict[str, Path]:
     out = Path(out)
     return {"out": out, "summary": out.with_suffix(".md"), "plot": out.with_suffix(".png")}
-
-
-def input_paths(target: Target, settings: Mapping[str, Any], jobs: Sequence[Job]) -> dict[str, Path]:
-    """The artifacts the runs read (execute's defaults: MPC the no-contact AR VAE, open loop the scenario's)."""
-    mpc = settings["mode"] == "mpc"
-    scenario_vae = target.scenario.vae if target.scenario is not None else None
-    vae, _ = shipped.vae_path(settings["vae"] or ("autoregressive-nocontact" if mpc else (scenario_vae or "autoregressive")))
-    paths = {"policy": shipped.policy_path(settings["policy"]), "vae": vae}
-    if any(j.start != "standing" for j in jobs):
-        paths["dataset"] = Path(settings["dataset"]) if settings["dataset"] else shipped.shipped(shipped.DATASET)
-    return paths
 
 
 def fingerprint(target: Target, settings: Mapping[str, Any], inputs: Mapping[str, Path]) -> str:
@@ -91,7 +80,7 @@ def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: s
     paths = outputs(out)
     out = paths["out"]
     check_outputs(out, resume=resume, force=force)
-    inputs = input_paths(target, settings, jobs)
+    inputs = input_paths(jobs, settings)
     fp = fingerprint(target, settings, inputs)
     store = RunStore(out)
     old = _reusable(store, out, fp, resume, force)
