@@ -1,0 +1,51 @@
+"""A tiny real eval end to end (shipped artifacts, 2 s of MPC with 2 GMMVI iterations): Ray tasks on a
+local one-CPU Ray instance, then the same seeds in two local worker processes. The two must agree run for
+run (same seeds, same fixed delay: the same plans and simulation), and the workers load the planner the
+Ray task compiled from the shared persistent compilation cache (one compilation for the whole test)."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from stages.eval.store import read_evaluation
+
+ROOT = Path(__file__).resolve().parents[1]
+ART = ROOT / "artifacts"
+TINY = ("eval", "--scenario", "two_goal_mpc", "--mpc", "--seeds", "0-1", "--duration", "2", "--set", "mpc.iterations=2",
+        "--json")
+
+
+@pytest.fixture
+def compile_cache(tmp_path, monkeypatch):
+    d = tmp_path / "jax-cache"
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(d))
+    return d
+
+
+@pytest.mark.slow
+def test_tiny_eval_with_local_workers_and_with_ray(run_cli, tmp_path, compile_cache):
+    missing = [p.name for p in (ART / "policy.h5", ART / "vae-ar-nocontact.h5") if not p.exists()]
+    if missing:
+        pytest.skip(f"{', '.join(missing)} not shipped")
+    pytest.importorskip("ray")
+    code, out, err = run_cli(*TINY, "--ray-address", "local", "--workers", "1", "--out", tmp_path / "ray.h5")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["runs"] == 2 and res["plans"] == 4 and res["ran"] == 2  # a plan at 0 s and a replan at 1 s
+    assert any(compile_cache.rglob("*"))  # the Ray task filled the compilation cache
+    recs = read_evaluation(tmp_path / "ray.h5")["records"]
+    for r in recs:
+        m = r["metrics"]
+        assert abs(m["duration_s"] - 2.0) < 0.03 and m["goals_total"] == 2 and not m["fell"]
+        assert len(r["base_xy"]) == 22 and r["inputs"]["vae"].endswith("vae-ar-nocontact.h5")
+        assert m["final_goal_error_m"] > 0.1 and r["failures"] == [f"goals {m['goals_visited']}/2"]  # 2 s is too short
+    assert recs[0]["scenario"] != recs[1]["scenario"]  # two_goal_mpc samples its goals per seed
+    code, out, err = run_cli(*TINY, "--workers", "2", "--out", tmp_path / "local.h5")
+    assert code == 0, err
+    local = read_evaluation(tmp_path / "local.h5")["records"]
+    for a, b in zip(recs, local, strict=True):
+        assert a["key"] == b["key"] and a["base_xy"] == b["base_xy"]
+        assert a["metrics"]["final_goal_error_m"] == pytest.approx(b["metrics"]["final_goal_error_m"], abs=1e-6)
+    assert os.environ["JAX_COMPILATION_CACHE_DIR"] == str(compile_cache)
