@@ -78,7 +78,7 @@ def _common(goal_params: dict[str, Param]) -> dict[str, Param]:
         "corridor": Param(0.8, 0.8, 2.0, "width of the free corridor that joins start and goals (m)"),
         "reach_tolerance": Param(0.15, 0.05, 0.5, "goals.reach_tolerance (m); open-loop success radius"),
         "horizon_s": Param(6.0, 1.0, 20.0, "open-loop plan horizon (s)"),
-        "seconds_per_m": Param(6.0, 1.0, 60.0, "MPC duration: 5 s + this per m of straight start-goal path"),
+        "seconds_per_m": Param(6.0, 1.0, 60.0, "MPC duration: 5 s + this per m of the straight path through the goals"),
     }
 
 
