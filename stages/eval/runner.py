@@ -136,13 +136,19 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
 
 def run_job(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
     """One eval run (in a worker): ``job`` is :meth:`Job.to_dict`, ``settings`` as :func:`default_settings`."""
-    sc = parse_scenario(job["scenario"], f"{job['scenario'].get('name', '?')} (seed {job['seed']})")
-    cfg = resolve(sc, int(job["seed"]), job["start"], settings)
-    inputs = execute_stage.load_inputs(sc, cfg, policy=settings["policy"], dataset=settings["dataset"])
-    if getattr(inputs, "model", None) is not None:
-        inputs.model = _MODELS.setdefault(str(inputs.paths["vae"]), inputs.model)
-    out = execute_stage.run(cfg, inputs)
-    return record_of(out, job, sc, settings["mode"], inputs.paths)
+    seed = int(job["seed"])
+    try:
+        sc = parse_scenario(job["scenario"], f"{job['scenario'].get('name', '?')} (seed {seed})")
+        cfg = resolve(sc, seed, job["start"], settings)
+        inputs = execute_stage.load_inputs(sc, cfg, policy=settings["policy"], dataset=settings["dataset"])
+        if getattr(inputs, "model", None) is not None:
+            inputs.model = _MODELS.setdefault(str(inputs.paths["vae"]), inputs.model)
+        out = execute_stage.run(cfg, inputs)
+        return record_of(out, job, sc, settings["mode"], inputs.paths)
+    except GmmlocoError as exc:  # keep the kind (exit code), say which run
+        raise type(exc)(f"seed {seed}: {exc}") from exc
+    except Exception as exc:
+        raise RuntimeError(f"seed {seed}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
 
 
 # ----------------------------------------------------------------------------------------------
@@ -231,6 +237,11 @@ def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 on_record(fut.result())
+    except BaseException:
+        # stop now (Ctrl-C, a failed run): the finished runs are saved; running ones are lost
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
