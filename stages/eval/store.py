@@ -55,6 +55,9 @@ class RunStore:
 
     def _write(self, path: Path, text: str) -> None:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the records get the usual permissions
         try:
             with os.fdopen(fd, "w") as f:
                 f.write(text)
