@@ -47,6 +47,7 @@ def eval_cmd(
     out: Path | None = typer.Option(None, "--out", help="Evaluation artifact [runs/eval-<scenario>-<mode>.h5]; the summary and grid go next to it (.md, .png)."),
     resume: bool = typer.Option(False, "--resume", help="Keep the finished runs of an interrupted (or finished) eval with the same settings; run the rest."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs and discard finished runs."),
+    rollouts: Path | None = typer.Option(None, "--rollouts", help="Also keep each run's rollout artifact as DIR/seedNNNNN.h5 (for bench/rollout_report.py)."),
     write_scene: Path | None = typer.Option(None, "--write-scene", help="Also write each seed's scene as a scenario YAML into this folder (replay with plan/execute --scenario FILE)."),
     scenes_only: bool = typer.Option(False, "--scenes-only", help="With --write-scene: write the scenes and stop."),
     as_json: bool = typer.Option(False, "--json", help="Print the aggregate as one JSON object."),
@@ -70,12 +71,12 @@ def eval_cmd(
     settings = {**runner.default_settings(), "mode": mode, "delay": _delay(delay), "sets": list(sets),
                 "config_file": str(config_file) if config_file else None, "vae": vae,
                 "policy": str(policy) if policy else None, "dataset": str(dataset) if dataset else None,
-                "duration_s": duration}
+                "duration_s": duration, "rollouts": str(rollouts) if rollouts else None}
     target = J.resolve_target(scenario, family_sets)
     seed_list = J.parse_seeds(seeds, num)
     out = out or Path("runs") / f"eval-{target.stem}-{mode}.h5"
     if not scenes_only:
-        S.check_outputs(out, resume=resume, force=force)
+        S.check_outputs(out, resume=resume, force=force, rollouts=rollouts)
     jobs = J.expand(target, seed_list, mode=mode, start=start, dataset=dataset or shipped(DATASET))
     first = jobs[0]
     runner.resolve(parse_scenario(first.scenario, f"{target.name} seed {first.seed}"), first.seed, first.start, settings)

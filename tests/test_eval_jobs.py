@@ -62,6 +62,8 @@ def test_dataset_starts_use_the_plan_eval_draws(synthetic_dataset):
     [(spec, want)] = sample_cases(sc, np.random.default_rng(2), starts=1, goals=1, dataset_path=synthetic_dataset)
     assert jobs[0].start == spec and spec.startswith("dataset:")
     assert S.parse_scenario(jobs[0].scenario).goal_end == want.goal_end
+    [fam] = J.expand(J.resolve_target("random_holes"), [2], mode="open_loop", start="dataset", dataset=synthetic_dataset)
+    assert fam.start == spec  # the same dataset draw for the seed, placed at the generated scene's start
 
 
 def test_written_scene_replays(tmp_path):

@@ -42,9 +42,14 @@ def test_tiny_eval_with_local_workers_and_with_ray(run_cli, tmp_path, compile_ca
         assert len(r["base_xy"]) == 22 and r["inputs"]["vae"].endswith("vae-ar-nocontact.h5")
         assert m["final_goal_error_m"] > 0.1 and r["failures"] == [f"goals {m['goals_visited']}/2"]  # 2 s is too short
     assert recs[0]["scenario"] != recs[1]["scenario"]  # two_goal_mpc samples its goals per seed
-    code, out, err = run_cli(*TINY, "--workers", "2", "--out", tmp_path / "local.h5")
+    code, out, err = run_cli(*TINY, "--workers", "2", "--out", tmp_path / "local.h5", "--rollouts", tmp_path / "rollouts")
     assert code == 0, err
     local = read_evaluation(tmp_path / "local.h5")["records"]
+    from stages.execute.store import read_rollout
+
+    rollout = read_rollout(tmp_path / "rollouts" / "seed00001.h5")
+    assert rollout["metrics"]["goals_visited"] == local[1]["metrics"]["goals_visited"]
+    assert rollout["robot"]["base_pos"][-1, :2] == pytest.approx(local[1]["base_xy"][-1], abs=1e-3)
     for a, b in zip(recs, local, strict=True):
         assert a["key"] == b["key"] and a["base_xy"] == b["base_xy"]
         assert a["metrics"]["final_goal_error_m"] == pytest.approx(b["metrics"]["final_goal_error_m"], abs=1e-6)

@@ -3,7 +3,8 @@
 A job is the concrete scene of one seed (a scenario mapping without sample sections), its start spec
 (``standing`` or ``dataset:NAME:STEP``) and the seed (also the planner's and the pushes' seed):
 
-- a family: the generated scene of the seed (:func:`stages.eval.families.generate`);
+- a family: the generated scene of the seed (:func:`stages.eval.families.generate`), started standing
+  (with ``start="dataset"`` from a random dataset state drawn with ``default_rng(seed)``);
 - a scenario with ``start.sample`` / ``goals.sample``: one draw per seed from ``numpy.random.default_rng(seed)``
   through :func:`stages.plan.start.sample_cases`, the draw ``plan --eval 1 --eval-goals 1 --seed SEED``
   makes first (with ``start="dataset"`` also a random dataset start state, as ``plan --eval``);
@@ -29,7 +30,7 @@ import yaml
 from stages.errors import UsageError
 from stages.eval import families as F
 from stages.plan.scenario import Scenario, builtin_paths, load_scenario, parse_scenario
-from stages.plan.start import sample_cases
+from stages.plan.start import random_dataset_starts, sample_cases
 
 DEFAULT_SEEDS = "0-9"
 MAX_SEEDS = 100_000
@@ -142,6 +143,8 @@ def expand(target: Target, seeds: list[int], *, mode: str, start: str = "standin
     for seed in seeds:
         if target.kind == "family":
             raw, spec = F.generate(target.name, seed, target.params, mode=mode), "standing"
+            if start == "dataset":  # a dataset state placed at the scene's start, drawn as plan --eval draws them
+                [spec] = random_dataset_starts(dataset, 1, np.random.default_rng(seed))
         else:
             rng = np.random.default_rng(seed)
             [(spec, sc)] = sample_cases(target.scenario, rng, starts=1, goals=1,

@@ -54,7 +54,7 @@ _REPO = Path(__file__).resolve().parents[2]
 def default_settings() -> dict[str, Any]:
     """What every job of an eval shares (the CLI fills it from its options)."""
     return {"mode": "open_loop", "delay": "15", "sets": [], "config_file": None, "vae": None, "policy": None,
-            "dataset": None, "duration_s": None}
+            "dataset": None, "duration_s": None, "rollouts": None}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -134,6 +134,19 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
     }
 
 
+def rollout_name(seed: int) -> str:
+    return f"seed{seed:05d}.h5"
+
+
+def save_rollout(path: Path, out: Any, cfg: Mapping[str, Any], sc: Any, paths: Mapping[str, Any]) -> None:
+    """The run's rollout artifact, as ``gmmloco execute`` writes it (for bench/rollout_report.py, replays)."""
+    from stages import artifact
+    from stages.execute.store import write_rollout
+
+    manifest = artifact.make_manifest("rollout", config=dict(cfg), seed=int(cfg["execute"]["seed"]), inputs=dict(paths))
+    write_rollout(path, out, manifest, sc.raw, force=True)
+
+
 def run_job(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
     """One eval run (in a worker): ``job`` is :meth:`Job.to_dict`, ``settings`` as :func:`default_settings`."""
     seed = int(job["seed"])
@@ -144,6 +157,8 @@ def run_job(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, An
         if getattr(inputs, "model", None) is not None:
             inputs.model = _MODELS.setdefault(str(inputs.paths["vae"]), inputs.model)
         out = execute_stage.run(cfg, inputs)
+        if settings.get("rollouts"):
+            save_rollout(Path(settings["rollouts"]) / rollout_name(seed), out, cfg, sc, inputs.paths)
         return record_of(out, job, sc, settings["mode"], inputs.paths)
     except GmmlocoError as exc:  # keep the kind (exit code), say which run
         raise type(exc)(f"seed {seed}: {exc}") from exc

@@ -33,17 +33,20 @@ def outputs(out: str | Path) -> dict[str, Path]:
 
 
 def fingerprint(target: Target, settings: Mapping[str, Any], inputs: Mapping[str, Path]) -> str:
-    doc = {"target": target.identity(), "settings": dict(settings),
+    doc = {"target": target.identity(), "settings": {k: v for k, v in settings.items() if k != "rollouts"},
            "inputs": {k: artifact.sha256_file(p) for k, p in sorted(inputs.items())}}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
 
-def check_outputs(out: str | Path, *, resume: bool = False, force: bool = False) -> None:
+def check_outputs(out: str | Path, *, resume: bool = False, force: bool = False, rollouts: str | Path | None = None) -> None:
     """Fail before any work if an output exists (without --force / --resume) or finished runs of an
     interrupted eval would be thrown away (without --resume / --force)."""
     for p in outputs(out).values():
         artifact.check_output(p, force=force or resume)
     store = RunStore(out)
+    folder = Path(rollouts) if rollouts else None
+    if folder is not None and folder.is_dir() and any(folder.glob("seed*.h5")) and not (resume or force):
+        raise UsageError(f"{folder} already holds rollouts; pass --force to overwrite them (or --resume)")
     if store.exists() and not store.records() and not resume:
         store.remove()  # stopped before finishing a run: nothing worth keeping
     if store.exists() and not (resume or force):
@@ -79,7 +82,9 @@ def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: s
     t0 = time.perf_counter()
     paths = outputs(out)
     out = paths["out"]
-    check_outputs(out, resume=resume, force=force)
+    check_outputs(out, resume=resume, force=force, rollouts=settings.get("rollouts"))
+    if settings.get("rollouts"):
+        Path(settings["rollouts"]).mkdir(parents=True, exist_ok=True)
     inputs = input_paths(jobs, settings)
     fp = fingerprint(target, settings, inputs)
     store = RunStore(out)
