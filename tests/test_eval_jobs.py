@@ -75,6 +75,12 @@ def test_written_scene_replays(tmp_path):
     assert f"gmmloco execute --mpc --scenario {path} --seed 4 --delay 15" in text.splitlines()[1]
     sc = S.load_scenario(path)
     assert sc.raw == job.scenario and sc.goal_sequence and sc.mpc["duration_s"] > 5
+    from stages.execute import stage as execute_stage
+    from stages.plan import stage as plan_stage
+
+    cfg = execute_stage.resolve_config(sc, mode="mpc", options={"seed": 4})  # as execute --mpc --scenario FILE
+    assert cfg["execute"]["duration_s"] == sc.mpc["duration_s"] and cfg["plan"]["weights"]["goal_pos_end"] == 9600
+    assert plan_stage.resolve_config(sc, "autoregressive")["horizon_s"] == 6.0  # as plan --scenario FILE
     with pytest.raises(UsageError, match="--force"):
         J.write_scene(job, tmp_path, t.stem, mode="mpc")
 
