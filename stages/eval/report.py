@@ -8,6 +8,7 @@ Obstacles and goals are drawn with :mod:`stages.plan.plot`'s helpers (the plan f
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -100,7 +101,8 @@ def plot_grid(path: str | Path, records: Sequence[Mapping[str, Any]], *, title: 
         if r["success"]:
             ax.set_title(f"seed {r['seed']}: ok", fontsize=8, color="tab:green")
         else:
-            ax.set_title(f"seed {r['seed']}: " + "; ".join(r["failures"]), fontsize=7, color="red")
+            text = textwrap.fill(f"seed {r['seed']}: " + "; ".join(r["failures"]), 42)
+            ax.set_title(text, fontsize=7, color="red")
             for s in ax.spines.values():
                 s.set_edgecolor("red")
                 s.set_linewidth(2.5)

@@ -15,9 +15,13 @@ Backends (:func:`run_jobs`):
   the CPU). The tasks import this checkout (its folder is put on their ``PYTHONPATH``) and get the
   driver's ``MENAGERIE_ROOT``; on a multi-node cluster both must exist on every node.
 
-Every worker compiles the planner once per scene shape; JAX's persistent compilation cache (folder
+Every worker compiles the planner once per padded obstacle shape (obstacle arrays are padded to powers
+of two, so scenes with different obstacle counts can need different compilations: seeds 0-19 of the
+families need 4-14); it keeps loaded models so later runs of the same shape reuse the compiled planner
+(``stages.execute.planning`` caches them per model). JAX's persistent compilation cache (folder
 ``JAX_COMPILATION_CACHE_DIR``, default ``~/.cache/gmmloco/jax``) lets later workers and later evals load
-the compiled planner instead (on the 2-core CPU: about 110 s to compile the MPC planner, 20 s to load it).
+a compiled planner instead (on the shared 2-core CPU: 110-150 s to compile the MPC planner, 10-25 s to
+load it).
 """
 
 from __future__ import annotations
