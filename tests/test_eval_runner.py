@@ -25,6 +25,7 @@ def compile_cache(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:os.fork")  # Ray starts its processes from this (JAX-loaded) process
 def test_tiny_eval_with_local_workers_and_with_ray(run_cli, tmp_path, compile_cache):
     missing = [p.name for p in (ART / "policy.h5", ART / "vae-ar-nocontact.h5") if not p.exists()]
     if missing:
