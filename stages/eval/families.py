@@ -396,7 +396,16 @@ def _raw(name: str, seed: int, p: Mapping[str, Any], d: Draft) -> dict[str, Any]
             ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.hole_circles]),
             ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.hole_rects])) if v}
     raw["mpc"] = {"duration_s": float(round(5.0 + p["seconds_per_m"] * length))}
+    raw["algorithm"] = {"capacity": capacities(p)}
     return raw
+
+
+def capacities(p: Mapping[str, Any]) -> dict[str, int]:
+    """The obstacle array sizes that fit every scene of these parameters: all seeds of a family share
+    one compiled planner (plan config ``capacity``)."""
+    obs = int(p.get("obstacles_max", 0))
+    strips, patches = int(p.get("strips_max", 0)), int(p.get("patches_max", 0))
+    return {"circles": obs, "rectangles": obs, "step_circles": patches, "step_rectangles": strips + patches}
 
 
 @functools.cache
@@ -416,6 +425,7 @@ def with_planner_sections(raw: dict[str, Any], mode: str) -> dict[str, Any]:
     sec = copy.deepcopy(_mpc_sections())
     mpc = {**sec.pop("mpc"), **raw["mpc"]}
     out = {**raw, **sec, "mpc": mpc}
+    out["algorithm"] = {**sec.get("algorithm", {}), **raw.get("algorithm", {})}
     out["description"] = raw["description"] + f", MPC settings of {MPC_BASE}"
     return out
 

@@ -45,8 +45,7 @@ from stages.execute import stage as execute_stage
 from stages.execute.metrics import in_step_obstacle
 from stages.plan.scenario import parse_scenario
 
-#: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them;
-#: final_goal_error_m is recomputed against the goal an open-loop plan heads for (Scenario.active_end_goal)
+#: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
 METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "time_all_goals_s",
                "final_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "base_pos_err_m",
                "mean_plan_seconds", "wall_seconds", "realtime_factor")
@@ -122,8 +121,6 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
     metrics = {k: m.get(k) for k in METRIC_KEYS}
     metrics["plan_seconds"] = [float(s) for s in m.get("plan_seconds") or [r.plan_seconds for r in out.replans]]
     base = np.asarray(lg["base_pos"], float)[:, :2]
-    end = sc.active_end_goal  # the goal an open-loop plan heads for (a sequence's first goal)
-    metrics["final_goal_error_m"] = None if end is None or not len(base) else float(np.linalg.norm(base[-1] - end))
     metrics = _jsonable(metrics)
     hit = np.asarray(lg["collisions"]) > 0
     holes = in_step_obstacle(out.scene, np.asarray(lg["feet_pos"], float)) & (np.asarray(lg["contact"]) > 0.5)

@@ -168,15 +168,17 @@ def goal_visits(goal_index: np.ndarray, time: np.ndarray, num_goals: int) -> tup
 
 
 def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: SceneSpec, mode: str, wall_s: float,
-                    goals_reached: int, scenario_name: str) -> dict[str, Any]:
+                    goals_reached: int, scenario_name: str, end_goal: Any = None) -> dict[str, Any]:
+    """The run's metrics. ``end_goal``: the goal the final base position is measured to
+    (``final_goal_error_m``; default the scene's last goal)."""
     err = metrics.tracking_errors(log["base_pos"], log["base_quat"], log["feet_pos"], log["ref_base_pos"], log["ref_base_rpy"],
                             log["ref_feet_pos"])
     duration = float(max(len(log["time"]) - 1, 0) * constants.CONTROL_DT)
     plan_s = [r.plan_seconds for r in replans]
     contact_match = float(np.mean((log["contact"] > 0.5) == (log["ref_contact"] > 0.5))) if len(log["time"]) else 0.0
     visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals))
-    final_err = (float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(scene.goals[-1])))
-                 if scene.goals and len(log["time"]) else None)
+    end = end_goal if end_goal is not None else (scene.goals[-1] if scene.goals else None)
+    final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
     return {
         "scenario": scenario_name,
         "mode": mode,
@@ -291,5 +293,6 @@ def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTr
             break
     wall = time.perf_counter() - t0
     log = sim.log.arrays()
-    out = compute_metrics(log, replans, scene, "open_loop", wall, sim.goals_reached, scenario.name)
+    out = compute_metrics(log, replans, scene, "open_loop", wall, sim.goals_reached, scenario.name,
+                          end_goal=scenario.active_end_goal)
     return ExecuteOutput(log, replans, out, scene, cfg, sim.model)

@@ -45,7 +45,7 @@ import numpy as np
 from stages.config import load_file, merge, parse_set, require
 from stages.errors import ArtifactError
 from stages.execute.mpc import MpcSettings, run_mpc
-from stages.execute.planning import MpcPlanner
+from stages.execute.planning import MpcPlanner, cached_planner
 from stages.execute.realtime import RealtimeDriver
 from stages.execute.run import ExecuteOutput, run_open_loop
 from stages.plan import stage as plan_stage
@@ -254,7 +254,9 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
     if ex["mode"] == "open_loop":
         secs = 0.0
         if inputs.plan is None:
-            res = plan_stage.run(pcfg, {"model": inputs.model, "scenario": sc, "start": inputs.start})
+            spec = plan_stage.planner_spec(pcfg, inputs.model.kind, plan_stage.horizon_steps(pcfg, inputs.model.dt))
+            res = plan_stage.run(pcfg, {"model": inputs.model, "scenario": sc, "start": inputs.start},
+                                 planner=cached_planner(inputs.model, spec))
             plan_abs, secs = res.result.best_abs, res.metrics["plan_seconds"]
         else:
             plan_abs = inputs.plan["best_abs"]

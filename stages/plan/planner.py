@@ -33,7 +33,7 @@ import numpy as np
 
 from stages.plan import gmmvi
 from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, goal_field
-from stages.plan.obstacles import make_obstacles
+from stages.plan.obstacles import capacity_for, make_obstacles
 from stages.plan.rewards import (
     DEFAULT_BASE_POINTS,
     DEFAULT_KNEE_OFFSET,
@@ -231,7 +231,12 @@ def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: d
     """The runtime :class:`Task` for a scenario (its goals and obstacles) and a resolved plan config
     (its ``weights``, ``tolerances``, ``collision`` sections). ``capacities`` fixes the padded obstacle
     array sizes ({"obstacles": (C, R), "step_obstacles": (C, R)}) so that MPC replans never recompile."""
-    caps = capacities or {}
+    cap = config.get("capacity", {})
+    caps = capacities or {
+        "obstacles": (capacity_for(len(scenario.circles), cap.get("circles", 0)),
+                      capacity_for(len(scenario.rectangles), cap.get("rectangles", 0))),
+        "step_obstacles": (capacity_for(len(scenario.step_circles), cap.get("step_circles", 0)),
+                           capacity_for(len(scenario.step_rectangles), cap.get("step_rectangles", 0)))}
     weights = {k: np.float32(config["weights"][k]) for k in REWARD_NAMES}
     tol = {k: np.float32(config["tolerances"][k]) for k in DEFAULT_TOLERANCES}
     col = config.get("collision", {})

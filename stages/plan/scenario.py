@@ -32,7 +32,7 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
     tolerances: {step_obs_rect_tol: 0.05}
     goal_distance: {metric: geodesic}  # end-goal distance around obstacles (stages.plan.navigation)
     collision: {knee_offset: [-0.2, 0.0]}
-    algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`)
+    algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`, incl. capacity)
     mpc: {duration_s: 45.0, replan_steps: 50, delays: [0, 7, 15]}   # for execute --mpc
 
 A checkerboard of ``rows`` x ``cols`` cells (rows along the board's x axis) makes every second cell
@@ -70,7 +70,7 @@ _RECT = {"center", "size", "yaw"}
 _BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
 _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
-_ALGORITHM = {"components", "samples", "gmmvi"}
+_ALGORITHM = {"components", "samples", "gmmvi", "capacity"}
 _MPC = {"duration_s", "replan_steps", "delays", "repeats", "goal_repeats"}
 
 

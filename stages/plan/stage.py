@@ -90,6 +90,9 @@ def default_config() -> dict[str, Any]:
             "step_obs_rect_ells_expos": list(r.step_obs_rect_ells_expos),
             "step_obs_rect_ells_weights": list(r.step_obs_rect_ells_weights),
         },
+        # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
+        # them share one compiled planner
+        "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
     }
 
 
@@ -135,6 +138,8 @@ def check_config(cfg: dict[str, Any]) -> None:
         require(len(e) == len(w) and len(e) > 0 and all(int(v) == v and v > 0 and int(v) % 2 == 0 for v in e),
                 f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
         require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
+    for k, v in cfg["capacity"].items():
+        require(isinstance(v, int) and 0 <= v <= 4096, f"capacity.{k} must be an integer in [0, 4096], got {v!r}")
     for k, v in cfg["tolerances"].items():
         require(v >= 0, f"tolerances.{k} must be >= 0, got {v}")
     require(cfg["tolerances"]["delta_lin"] > 0, "tolerances.delta_lin must be > 0")
