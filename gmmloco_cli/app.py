@@ -16,9 +16,11 @@ import typer
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads this when it is first imported
 
+from rich.text import Text
+
 from gmmloco_cli.common import STATE, err_console
 from stages import __version__
-from stages.errors import GmmlocoError
+from stages.errors import GmmlocoError, disk_full, is_disk_full
 
 app = typer.Typer(
     name="gmmloco",
@@ -26,7 +28,8 @@ app = typer.Typer(
         "GMM-based locomotion planning for the Unitree Go2 in learnt VAE latent spaces.\n\n"
         "Pipeline: gen-dataset -> train-vae / train-policy -> plan -> execute. Every stage reads and "
         "writes versioned HDF5 artifacts; `gmmloco info PATH` shows any artifact's manifest.\n\n"
-        "Exit codes: 0 ok, 1 runtime failure, 2 usage error, 3 missing, corrupt or incompatible input artifact."
+        "Exit codes: 0 ok, 1 runtime failure, 2 usage error, 3 missing, corrupt or incompatible input artifact, "
+        "130 interrupted (Ctrl-C)."
     ),
     no_args_is_help=True,
     add_completion=False,
@@ -63,6 +66,7 @@ COMMAND_MODULES = (
     "plan",
     "execute",
     "info",
+    "doctor",
     "bench",
 )
 
@@ -73,7 +77,13 @@ for _name in COMMAND_MODULES:
 
 
 def _error(message: str) -> None:
-    err_console.print(f"[bold red]error:[/bold red] {message}", markup=True, highlight=False)
+    """``error: MESSAGE`` on stderr; the message is printed literally (user text may hold ``[/x]``)."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", str(message)), highlight=False)
+
+
+def _interrupted() -> int:
+    _error("interrupted (no output was half-written; gen-dataset, train-vae and train-policy continue with --resume)")
+    return 130
 
 
 def _click_exception_types() -> tuple[tuple[type, ...], tuple[type, ...], tuple[type, ...]]:
@@ -101,10 +111,15 @@ def main(argv: list[str] | None = None) -> int:
     verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
     try:
         result = app(args=args, prog_name="gmmloco", standalone_mode=False)
+        if result == 130:  # Typer >= 0.26 turns KeyboardInterrupt into a silent Exit(130)
+            return _interrupted()
         return result if isinstance(result, int) else 0
     except _EXIT as exc:
-        return int(getattr(exc, "exit_code", 0) or 0)
-    except _ABORT:
+        code = int(getattr(exc, "exit_code", 0) or 0)
+        return _interrupted() if code == 130 else code
+    except _ABORT as exc:  # older Click turns KeyboardInterrupt into Abort
+        if isinstance(exc.__context__, KeyboardInterrupt) or isinstance(exc.__cause__, KeyboardInterrupt):
+            return _interrupted()
         _error("aborted")
         return 1
     except _CLICK_ERROR as exc:  # bad options: exit 2 with click's usage hint
@@ -116,11 +131,15 @@ def main(argv: list[str] | None = None) -> int:
         _error(str(exc))
         return exc.exit_code
     except KeyboardInterrupt:
-        _error("interrupted")
-        return 130
+        return _interrupted()
     except Exception as exc:  # noqa: BLE001 - the last line of defence: one readable line
         if verbose or STATE.verbose:
             traceback.print_exc()
+        if is_disk_full(exc):  # a write that no stage wrapped: name the file if the OS did
+            where = getattr(exc, "filename", None) or "an output"
+            _error(str(disk_full(where, exc)) if where != "an output" else
+                   "no space left on the device writing an output; free some space and rerun")
+            return 1
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         _error(f"unexpected {type(exc).__name__}: {first} (rerun with -v for the traceback)")
         return 1

@@ -2,14 +2,19 @@
 
 Results go to stdout (a Rich table, or one JSON object with ``--json``); logs, progress and errors go
 to stderr, so ``gmmloco ... --json | jq`` works in pipelines. Nothing here ever prompts.
+
+Text from users (paths, keys, scenario names, values) never goes through Rich markup: ``[/x]`` or
+``[red]`` in it is printed as typed (every print here passes ``markup=False`` or a :class:`rich.text.Text`).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 import time
+import unicodedata
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -17,6 +22,7 @@ from typing import Any
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 
 @dataclass
@@ -31,14 +37,31 @@ out_console = Console(highlight=False, soft_wrap=True)
 
 
 def log(message: str) -> None:
-    """An informational line on stderr (suppressed by -q)."""
+    """An informational line on stderr (suppressed by -q); printed literally (no Rich markup)."""
     if not STATE.quiet:
-        err_console.print(message)
+        err_console.print(message, markup=False)
+
+
+def warn(message: str) -> None:
+    """A ``warning:`` line on stderr (also with -q: warnings are not progress)."""
+    err_console.print(Text.assemble(("warning:", "bold yellow"), " ", str(message)))
 
 
 def debug(message: str) -> None:
     if STATE.verbose and not STATE.quiet:
-        err_console.print(f"[dim]{message}[/dim]")
+        err_console.print(message, markup=False, style="dim")
+
+
+def slug(text: str, max_len: int = 48, fallback: str = "run") -> str:
+    """A file-name-safe form of user text (a scenario name): lower-case ASCII letters, digits, ``-`` and
+    ``_`` only, at most ``max_len`` characters, never empty, never ``.``/``..`` or a path.
+
+    ``slug("/tmp/x/pwned") == "tmp-x-pwned"``, ``slug("../../x") == "x"``, ``slug("2 Goal MPC") == "2-goal-mpc"``.
+    """
+    ascii_text = unicodedata.normalize("NFKD", str(text)).encode("ascii", "ignore").decode()
+    s = re.sub(r"[^a-z0-9_]+", "-", ascii_text.lower()).strip("-_")
+    s = s[:max_len].strip("-_")
+    return s or fallback
 
 
 def _jsonable(value: Any) -> Any:
@@ -82,11 +105,11 @@ def emit(result: Mapping[str, Any], *, as_json: bool, title: str | None = None) 
         sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
         sys.stdout.flush()
         return
-    table = Table(title=title, show_header=False, title_justify="left")
+    table = Table(title=Text(title) if title is not None else None, show_header=False, title_justify="left")
     table.add_column("key", style="bold")
     table.add_column("value")
     for k, v in flatten(result).items():
-        table.add_row(k, _fmt(v))
+        table.add_row(Text(str(k)), Text(_fmt(v)))
     out_console.print(table)
 
 
@@ -118,7 +141,8 @@ class ProgressTask:
         if frac - self._last_frac >= 0.1 or now - self._last_print >= 30.0 or (self.total and completed >= self.total):
             self._last_frac, self._last_print = frac, now
             pct = f"{100 * frac:5.1f}%" if self.total else f"{completed:g}"
-            err_console.print(f"{self.description}: {pct} ({now - self._start:.0f} s){' ' + info if info else ''}")
+            err_console.print(f"{self.description}: {pct} ({now - self._start:.0f} s){' ' + info if info else ''}",
+                              markup=False)
 
 
 class Progress:
@@ -131,7 +155,7 @@ class Progress:
     def print(self, message: str) -> None:
         if STATE.quiet:
             return
-        (self._rich.console if self._rich is not None else err_console).print(message)
+        (self._rich.console if self._rich is not None else err_console).print(message, markup=False)
 
 
 @contextmanager
@@ -150,13 +174,13 @@ def progress() -> Iterator[Progress]:
     from rich.progress import Progress as RichProgress
 
     with RichProgress(
-        TextColumn("[bold]{task.description}"),
+        TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         TextColumn("eta"),
         TimeRemainingColumn(),
-        TextColumn("{task.fields[info]}"),
+        TextColumn("{task.fields[info]}", markup=False),
         console=err_console,
         transient=False,
     ) as rp:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, log, progress, warn
 
 
 def gen_dataset(
@@ -32,6 +32,9 @@ def gen_dataset(
     from stages.dataset import generate
     from stages.dataset.defaults import default_config
 
+    C.check_option("--num-trajectories", num_trajectories, ">= 1")
+    C.check_option("--duration", duration, "> 0")
+    C.check_option("--workers", workers, ">= 0")
     cfg = C.resolve(
         default_config(),
         config_file=config,
@@ -53,7 +56,7 @@ def gen_dataset(
         summary = generate.run(
             cfg, out, force=force, resume=resume,
             progress=lambda done, total, info: task.update(done, info),
-            command=" ".join(shlex.quote(a) for a in ["gmmloco", *sys.argv[1:]]),
+            command=" ".join(shlex.quote(a) for a in ["gmmloco", *sys.argv[1:]]), warn=warn,
         )
     result = {k: summary[k] for k in (
         "out", "trajectories", "kept", "filtered", "filter_rate", "realtime_factor", "cpu_realtime_factor",

@@ -1,13 +1,16 @@
-"""``gmmloco info PATH``: print an artifact's manifest (and a summary of its contents)."""
+"""``gmmloco info PATH...``: print an artifact's manifest (and a summary of its contents), or with
+``--verify`` check every dataset against the manifest's payload checksums (one line per file)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
-from gmmloco_cli.common import _fmt, emit, flatten, out_console
+from gmmloco_cli.common import _fmt, emit, err_console, flatten, out_console
 
 
 def _contents(path: Path) -> dict[str, str]:
@@ -23,20 +26,27 @@ def _contents(path: Path) -> dict[str, str]:
     return out
 
 
-def info(
-    path: Path = typer.Argument(..., help="An artifact file (dataset, vae, policy, plan or rollout)."),
-    kind: str | None = typer.Option(
-        None, "--kind", help="Fail (exit 3) unless the artifact is of this kind and a readable schema version."
-    ),
-    as_json: bool = typer.Option(False, "--json", help="Print the manifest as one JSON object."),
-) -> None:
-    """Show an artifact's manifest: kind, schema, provenance, config, inputs, metrics."""
-    from stages.artifact import SCHEMA_VERSIONS, open_artifact, read_manifest
-    from stages.errors import UsageError
+def _payload_summary(m: Any) -> dict[str, Any] | None:
+    if m.payload is None:
+        return None
+    return {k: m.payload.get(k) for k in ("scheme", "sha256", "datasets")}
+
+
+def verify(path: Path, kind: str | None = None) -> dict[str, Any]:
+    """Open ``path`` (kind/schema checked) and verify every dataset -> {path, kind, datasets, verified}.
+    ``verified`` is None for an artifact without checksums. ArtifactError on any mismatch."""
+    from stages.artifact import open_artifact, verify_payload
+
+    with open_artifact(path, kind, verify=False) as a:
+        n = verify_payload(a.h5, a.manifest, path)
+        return {"path": str(path), "kind": a.manifest.kind, "schema_version": a.manifest.schema_version,
+                "verified": n is not None, "datasets": n, "payload": _payload_summary(a.manifest)}
+
+
+def _show(path: Path, kind: str | None, as_json: bool) -> dict[str, Any]:
+    from stages.artifact import open_artifact, read_manifest
 
     if kind is not None:
-        if kind not in SCHEMA_VERSIONS:
-            raise UsageError(f"--kind must be one of {', '.join(SCHEMA_VERSIONS)}, got {kind!r}")
         open_artifact(path, kind).close()
     m = read_manifest(path)
     data = {
@@ -53,22 +63,69 @@ def info(
         "metrics": m.metrics,
         "config": m.config,
         "environment": m.environment,
+        "payload": _payload_summary(m),
         "contents": _contents(path),
     }
     if as_json:
-        emit(data, as_json=True)
-        return
-    table = Table(title=f"{path} ({m.kind} v{m.schema_version})", show_header=False, title_justify="left")
+        return data
+    table = Table(title=Text(f"{path} ({m.kind} v{m.schema_version})"), show_header=False, title_justify="left")
     table.add_column("key", style="bold")
     table.add_column("value", overflow="fold")
     for k in ("created_at", "package_version", "git_commit", "git_dirty", "command", "seed"):
-        table.add_row(k, _fmt(data[k]))
+        table.add_row(k, Text(_fmt(data[k])))
     for i, inp in enumerate(m.inputs):
-        table.add_row(f"input[{inp.get('role', i)}]", f"{inp.get('kind', '?')} {inp['path']} sha256:{inp['sha256'][:12]}")
+        table.add_row(Text(f"input[{inp.get('role', i)}]"),
+                      Text(f"{inp.get('kind', '?')} {inp['path']} sha256:{inp['sha256'][:12]}"))
+    p = data["payload"]
+    table.add_row("payload", Text(f"{p['datasets']} datasets, sha256:{p['sha256'][:12]} (`gmmloco info --verify` "
+                                  "checks them)" if p else "no checksums (written before gmmloco stored them)"))
     for section in ("metrics", "config", "environment", "contents"):
         for k, v in flatten(data[section]).items():
-            table.add_row(f"{section}.{k}", _fmt(v))
+            table.add_row(Text(f"{section}.{k}"), Text(_fmt(v)))
     out_console.print(table)
+    return data
+
+
+def info(
+    paths: list[Path] = typer.Argument(..., help="Artifact files (dataset, vae, policy, plan or rollout)."),
+    kind: str | None = typer.Option(
+        None, "--kind", help="Fail (exit 3) unless the artifact is of this kind and a readable schema version."
+    ),
+    verify_payload: bool = typer.Option(
+        False, "--verify", help="Check every dataset against the manifest's checksums (exit 3 on a mismatch); "
+        "prints one line per file instead of the manifest."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the manifest as one JSON object."),
+) -> None:
+    """Show an artifact's manifest: kind, schema, provenance, config, inputs, metrics; or --verify it."""
+    from stages.artifact import SCHEMA_VERSIONS
+    from stages.errors import GmmlocoError, UsageError
+
+    if kind is not None and kind not in SCHEMA_VERSIONS:
+        raise UsageError(f"--kind must be one of {', '.join(SCHEMA_VERSIONS)}, got {kind!r}")
+    results: list[dict[str, Any]] = []
+    code = 0
+    for path in paths:
+        try:
+            if verify_payload:
+                r = verify(path, kind)
+                if not as_json:
+                    what = (f"{r['datasets']} datasets verified" if r["verified"] else
+                            "no checksums to verify (written before gmmloco stored them)")
+                    out_console.print(Text(f"ok {path}: {r['kind']} v{r['schema_version']}, {what}"))
+            else:
+                r = _show(path, kind, as_json)
+            results.append(r)
+        except GmmlocoError as exc:
+            if len(paths) == 1:
+                raise
+            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+            results.append({"path": str(path), "error": str(exc), "exit_code": exc.exit_code})
+            code = max(code, exc.exit_code)
+    if as_json:
+        emit(results[0] if len(paths) == 1 else {"artifacts": results}, as_json=True)
+    if code:
+        raise typer.Exit(code)
 
 
 def register(app: typer.Typer) -> None:

@@ -11,7 +11,22 @@ sha256 of every input artifact, summary metrics and the library versions.
 
 Writes are atomic: the file is written under a temporary name in the target folder, flushed, fsynced
 and renamed over the target, so a reader never sees a half-written artifact and an interrupted write
-leaves an existing file intact. An existing output is only replaced with ``force=True``.
+leaves an existing file intact. An existing output is only replaced with ``force=True``; a full disk
+is a :class:`~stages.errors.DiskFullError` naming the device and the file.
+
+Payload checksums: the manifest's ``payload`` records the sha256 of every HDF5 dataset in the file
+(``entries``: path -> sha256 of dtype, shape and the decoded values) and one ``sha256`` over those
+entries. Attributes (the manifest itself included) are not covered, so a manifest can be amended without
+touching the data. :func:`open_artifact` verifies them: every dataset at open for the small kinds, and for
+``dataset`` artifacts each dataset when it is read (plus the list of entries at open), so opening a large
+dataset to read one trajectory stays cheap. A mismatch, a missing or an unlisted entry is an
+:class:`~stages.errors.ArtifactError` naming the file and the entry. Artifacts written before checksums
+existed (no ``payload``) load as before, unverified and without a warning; ``gmmloco info --verify``
+reports them as "no checksum".
+
+Output locks: :func:`output_lock` holds ``.<name>.lock`` next to an output for a whole stage (flock, so a
+killed process never leaves a stale lock); a second process writing the same output is refused with an
+:class:`~stages.errors.OutputLockedError` naming the holder's pid.
 """
 
 from __future__ import annotations
@@ -23,6 +38,7 @@ import hashlib
 import json
 import os
 import shlex
+import socket
 import subprocess
 import sys
 import tempfile
@@ -35,9 +51,25 @@ import h5py
 import numpy as np
 
 from stages import __version__
-from stages.errors import ArtifactError, OutputExistsError, UsageError
+from stages.errors import (
+    ArtifactError,
+    DiskFullError,
+    OutputExistsError,
+    OutputLockedError,
+    UsageError,
+    disk_full,
+    is_disk_full,
+)
+
+try:  # POSIX advisory locks; elsewhere an O_EXCL lock file (a killed run then leaves it behind)
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 MANIFEST_ATTR = "gmmloco_manifest"
+PAYLOAD_SCHEME = "sha256-datasets-v1"
+#: kinds whose payload is verified dataset by dataset as it is read (large files), not all at open
+LAZY_VERIFY_KINDS = frozenset({"dataset"})
 
 #: Current schema version per artifact kind. Bump when a kind's layout changes incompatibly.
 SCHEMA_VERSIONS: dict[str, int] = {"dataset": 1, "vae": 1, "policy": 1, "plan": 1, "rollout": 1}
@@ -73,6 +105,8 @@ class Manifest:
     inputs: list[dict[str, Any]]
     metrics: dict[str, Any]
     environment: dict[str, Any]
+    #: payload checksums (see the module docstring); None for artifacts written before they existed
+    payload: dict[str, Any] | None = None
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), default=_json_default, sort_keys=False)
@@ -80,11 +114,14 @@ class Manifest:
     @classmethod
     def from_json(cls, text: str) -> Manifest:
         data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError("manifest is not a JSON object")
         fields = {f.name for f in dataclasses.fields(cls)}
-        missing = fields - set(data)
+        optional = {"payload"}
+        missing = fields - optional - set(data)
         if missing:
             raise ValueError(f"manifest lacks {sorted(missing)}")
-        return cls(**{k: data[k] for k in fields})
+        return cls(**{k: data[k] for k in fields if k in data})
 
 
 def _json_default(obj: Any) -> Any:
@@ -156,7 +193,10 @@ def make_manifest(
     for role, p in (inputs or {}).items():
         entry: dict[str, Any] = {"role": role, "path": str(p), "sha256": sha256_file(p)}
         with contextlib.suppress(ArtifactError):
-            entry["kind"] = read_manifest(p).kind
+            m = read_manifest(p)
+            entry["kind"] = m.kind
+            if m.payload:  # stays valid when only the input's attributes are rewritten
+                entry["payload_sha256"] = m.payload.get("sha256")
         input_list.append(entry)
     return Manifest(
         kind=kind,
@@ -182,10 +222,10 @@ def make_manifest(
 def check_output(path: str | Path, force: bool) -> Path:
     """Fail early (before any work) if ``path`` exists and ``force`` is false, or cannot be written."""
     p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{p} is a directory; give a file path for the output (for example {p / 'out.h5'})")
     if p.exists() and not force:
         raise OutputExistsError(f"{p} already exists; pass --force to overwrite it")
-    if p.exists() and p.is_dir():
-        raise UsageError(f"{p} is a directory; give a file path for the output")
     parent = p.parent if str(p.parent) else Path(".")
     if parent.exists() and not parent.is_dir():
         raise UsageError(f"cannot write {p}: {parent} is not a directory")
@@ -213,18 +253,27 @@ def atomic_path(path: str | Path, *, force: bool = False) -> Iterator[Path]:
     target = check_output(path, force)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.tmp-", dir=target.parent)
     except OSError as exc:
+        if is_disk_full(exc):
+            raise disk_full(target, exc) from exc
         raise UsageError(f"cannot create the folder for {target}: {exc.strerror}") from exc
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.tmp-", dir=target.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get the usual permissions
     try:
-        yield tmp
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
+        try:
+            yield tmp
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
+        except DiskFullError:
+            raise
+        except OSError as exc:  # h5py's write errors are OSErrors too
+            if is_disk_full(exc):
+                raise disk_full(target, exc) from exc
+            raise
         if target.exists() and not force:  # appeared while we worked
             raise OutputExistsError(f"{target} already exists; pass --force to overwrite it")
         os.replace(tmp, target)
@@ -253,12 +302,262 @@ def create(path: str | Path, manifest: Manifest, *, force: bool = False) -> Iter
     """Write an artifact atomically. The manifest (with any metrics added inside the block) is stored
     when the block ends without error."""
     with atomic_path(path, force=force) as tmp:
-        with h5py.File(tmp, "w") as h5:
+        # HDF5 1.8 object headers at least: manifests with many payload entries exceed 64 KB
+        with h5py.File(tmp, "w", libver=("v108", "latest")) as h5:
             writer = ArtifactWriter(h5, manifest)
             yield writer
-            h5.attrs["kind"] = manifest.kind
-            h5.attrs["schema_version"] = manifest.schema_version
-            h5.attrs[MANIFEST_ATTR] = manifest.to_json()
+            finish(h5, manifest)
+
+
+def finish(h5: h5py.File, manifest: Manifest) -> None:
+    """Record the payload checksums in ``manifest`` and write it (and kind, schema) as root attributes;
+    the last step of every artifact writer, when all datasets are written."""
+    manifest.payload = payload_record(payload_digests(h5))
+    h5.attrs["kind"] = manifest.kind
+    h5.attrs["schema_version"] = manifest.schema_version
+    h5.attrs[MANIFEST_ATTR] = manifest.to_json()
+
+
+# ----------------------------------------------------------------------------------------------
+# Payload checksums
+# ----------------------------------------------------------------------------------------------
+
+
+def array_digest(value: Any) -> str:
+    """sha256 of an array's dtype, shape and values (as HDF5 returns them when a dataset is read)."""
+    h = hashlib.sha256()
+    if isinstance(value, h5py.Empty):
+        h.update(b"empty:" + str(value.dtype).encode())
+        return h.hexdigest()
+    a = np.asarray(value)
+    h.update(f"{a.dtype.str}|{a.shape}|".encode())
+    if a.dtype.kind == "O":  # variable-length strings or bytes
+        for item in a.ravel():
+            b = item if isinstance(item, bytes) else str(item).encode()
+            h.update(len(b).to_bytes(8, "little") + b)
+    else:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _dataset_paths(h5: h5py.File) -> list[str]:
+    names: list[str] = []
+    h5.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+    return sorted(names)
+
+
+def _read(h5: h5py.File, name: str, path: str | Path, kind: str | None = None) -> Any:
+    try:
+        return h5[name][()]
+    except (OSError, ValueError, RuntimeError, TypeError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ArtifactError(f"{path} is corrupt: '{name}' cannot be read ({first}); {_remedy(path, kind)}") from exc
+
+
+def payload_digests(h5: h5py.File, path: str | Path | None = None) -> dict[str, str]:
+    """{dataset path: sha256} of every dataset in the file (reads them all)."""
+    where = path if path is not None else h5.filename
+    return {name: array_digest(_read(h5, name, where)) for name in _dataset_paths(h5)}
+
+
+def payload_root(entries: Mapping[str, str]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(entries):
+        h.update(f"{name}\t{entries[name]}\n".encode())
+    return h.hexdigest()
+
+
+def payload_record(entries: Mapping[str, str]) -> dict[str, Any]:
+    return {"scheme": PAYLOAD_SCHEME, "sha256": payload_root(entries), "datasets": len(entries),
+            "entries": dict(sorted(entries.items()))}
+
+
+def _remedy(path: str | Path, kind: str | None = None) -> str:
+    if kind in PRODUCERS:
+        return f"restore it from a copy or make it again with `{PRODUCERS[kind]}`"
+    return "restore it from a copy or make it again"
+
+
+def _check_entries(h5: h5py.File, m: Manifest, path: str | Path) -> dict[str, str]:
+    """The manifest's payload entries after checking their root hash and that the file holds exactly
+    those datasets (names only: cheap). ArtifactError naming a missing or unlisted entry."""
+    payload = m.payload or {}
+    entries = payload.get("entries")
+    if payload.get("scheme") != PAYLOAD_SCHEME or not isinstance(entries, dict):
+        raise ArtifactError(f"{path} has a payload checksum of unknown scheme {payload.get('scheme')!r}; "
+                            "upgrade gmmloco")
+    if payload_root(entries) != payload.get("sha256"):
+        raise ArtifactError(f"{path} has a corrupt manifest (its payload entries do not match their checksum); "
+                            f"{_remedy(path, m.kind)}")
+    names: list[str] = []
+    h5.visit(names.append)  # names only: much faster than visititems on files with thousands of datasets
+    parents = {n.rsplit("/", 1)[0] for n in names if "/" in n}
+    leaves = {n for n in names if n not in parents}
+    present = {n for n in leaves if n in entries or h5.get(n, getclass=True) is h5py.Dataset}
+    missing = sorted(set(entries) - present)
+    if missing:
+        more = f" and {len(missing) - 1} more" if len(missing) > 1 else ""
+        raise ArtifactError(f"{path} is incomplete: it lacks '{missing[0]}'{more}, which its manifest lists; "
+                            f"{_remedy(path, m.kind)}")
+    extra = sorted(present - set(entries))
+    if extra:
+        raise ArtifactError(f"{path} holds '{extra[0]}', which its manifest does not list (the file was "
+                            f"modified after it was written); {_remedy(path, m.kind)}")
+    return entries
+
+
+def verify_payload(h5: h5py.File, m: Manifest, path: str | Path) -> int | None:
+    """Check every dataset against the manifest's checksums. Returns the number of datasets verified, or
+    None if the artifact has no checksums (written before they existed). ArtifactError on a mismatch."""
+    if m.payload is None:
+        return None
+    entries = _check_entries(h5, m, path)
+    for name, digest in entries.items():
+        _check_value(path, m.kind, name, _read(h5, name, path, m.kind), digest)
+    return len(entries)
+
+
+def _check_value(path: str | Path, kind: str, name: str, value: Any, digest: str | None) -> None:
+    if digest is None:
+        raise ArtifactError(f"{path} holds '{name}', which its manifest does not list; {_remedy(path, kind)}")
+    if array_digest(value) != digest:
+        raise ArtifactError(f"{path} is corrupt: '{name}' does not match its checksum (damaged or edited "
+                            f"since it was written); {_remedy(path, kind)}")
+
+
+def add_payload_checksums(path: str | Path) -> dict[str, Any]:
+    """Give an artifact written before payload checksums existed its ``payload`` record, in place and
+    atomically (a copy is amended, checked and renamed over ``path``). Only the root manifest attribute
+    changes: no dataset is rewritten, so the payload (and e.g. a VAE's model_id) stays what it was. The
+    record notes the file's sha256 before the change (``added.file_sha256_before``), which is the hash
+    that other artifacts' manifests list for it as an input. Returns the payload record."""
+    path = Path(path)
+    m = read_manifest(path)
+    if m.payload is not None:
+        raise UsageError(f"{path} already has payload checksums")
+    before = sha256_file(path)
+    with atomic_path(path, force=True) as tmp:
+        import shutil
+
+        shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "r+") as h5:
+            entries = payload_digests(h5, path)
+            record = payload_record(entries)
+            record["added"] = {"at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                               "file_sha256_before": before, "by": "stages.artifact.add_payload_checksums"}
+            m.payload = record
+            h5.attrs[MANIFEST_ATTR] = m.to_json()
+        with h5py.File(tmp, "r") as h5:  # the amended copy reads back with the same payload
+            if verify_payload(h5, _manifest_of(h5, tmp), path) != len(entries):
+                raise ArtifactError(f"{path}: the amended copy does not verify; the original is unchanged")
+    return record
+
+
+# ----------------------------------------------------------------------------------------------
+# Output locks
+# ----------------------------------------------------------------------------------------------
+
+_HELD_LOCKS: dict[str, list[Any]] = {}  # lock path -> [fd, count] (re-entrant within one process)
+
+
+def lock_path(output: str | Path) -> Path:
+    p = Path(output)
+    return p.with_name(f".{p.name}.lock")
+
+
+def _lock_holder(fd: int) -> str:
+    with contextlib.suppress(OSError):
+        os.lseek(fd, 0, os.SEEK_SET)
+        text = os.read(fd, 200).decode(errors="replace").split()
+        if text:
+            host = f" on {text[1]}" if len(text) > 1 and text[1] != socket.gethostname() else ""
+            return f"pid {text[0]}{host}"
+    return "an unknown pid"
+
+
+def _acquire(lock: Path, output: Path) -> int:
+    locked_msg = (f"{output} is being written by another gmmloco process ({{holder}}; lock file {lock}); wait "
+                  "for it to finish, or choose another output path")
+    for _ in range(20):
+        if fcntl is None:  # pragma: no cover - Windows
+            try:
+                fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o644)
+            except FileExistsError:
+                with open(lock, "rb") as f:
+                    pid = f.read(50).decode(errors="replace").split()[:1] or ["?"]
+                raise OutputLockedError(locked_msg.format(holder=f"pid {pid[0]}") + " (delete the lock file "
+                                        "if that process is gone)") from None
+            break
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = _lock_holder(fd)
+            os.close(fd)
+            raise OutputLockedError(locked_msg.format(holder=holder)) from None
+        try:  # the holder before us may have removed the file after we opened it: lock the current one
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    else:  # pragma: no cover - needs a pathological race
+        raise OutputLockedError(locked_msg.format(holder="a process that keeps replacing the lock"))
+    with contextlib.suppress(OSError):  # best effort: the lock holds even if the pid cannot be written
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} {socket.gethostname()} {' '.join(sys.argv[:3])}\n".encode())
+    return fd
+
+
+@contextlib.contextmanager
+def output_lock(*outputs: str | Path | None) -> Iterator[None]:
+    """Hold the lock of each output path (``None`` skipped) while the block runs.
+
+    The lock file ``.<name>.lock`` sits next to the output (its folder is created if needed) and is removed
+    on release. Raises OutputLockedError, naming the holder's pid, if another process holds one of them.
+    Re-entrant within a process (a command and the stage it calls may both lock the same output).
+    """
+    taken: list[str] = []
+    created: list[Path] = []
+    try:
+        for out in dict.fromkeys(Path(o) for o in outputs if o is not None):
+            lock = lock_path(out)
+            key = str(lock.resolve()) if lock.parent.exists() else os.path.abspath(lock)
+            if key in _HELD_LOCKS:
+                _HELD_LOCKS[key][1] += 1
+                taken.append(key)
+                continue
+            parent = lock.parent
+            missing = []
+            while not parent.exists() and parent != parent.parent:
+                missing.append(parent)
+                parent = parent.parent
+            if parent.exists() and not parent.is_dir():
+                raise UsageError(f"cannot write {out}: {parent} is not a directory")
+            try:
+                lock.parent.mkdir(parents=True, exist_ok=True)
+                created += missing
+                fd = _acquire(lock, out)
+            except OSError as exc:
+                if is_disk_full(exc):
+                    raise disk_full(lock, exc) from exc
+                raise UsageError(f"cannot write next to {out}: {exc.strerror or exc}") from exc
+            _HELD_LOCKS[key] = [fd, 1]
+            taken.append(key)
+        yield
+    finally:
+        for key in reversed(taken):
+            entry = _HELD_LOCKS[key]
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _HELD_LOCKS[key]
+                with contextlib.suppress(OSError):
+                    os.unlink(key)
+                os.close(entry[0])
+        for folder in created:  # folders made only for the lock, if the stage wrote nothing there
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -320,13 +619,54 @@ def _check_kind(m: Manifest, path: str | Path, kind: str | tuple[str, ...] | Non
         )
 
 
-class Artifact:
-    """An open artifact: ``.h5`` (read-only h5py.File), ``.manifest``, ``.path``; use as a context manager."""
+class _Checked:
+    """A group or dataset of a lazily verified artifact: a full read (``d[()]``) of a dataset is checked
+    against its payload entry; everything else is delegated to the h5py object."""
 
-    def __init__(self, path: Path, h5: h5py.File, manifest: Manifest):
+    def __init__(self, obj: Any, artifact: Artifact):
+        self._obj = obj
+        self._artifact = artifact
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._obj, name)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._obj
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._obj)
+
+    def __len__(self) -> int:
+        return len(self._obj)
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(self._obj, h5py.Dataset):
+            name = self._obj.name.lstrip("/")
+            whole = isinstance(key, tuple) and key == ()
+            a = self._artifact
+            value = _read(a.h5, name, a.path, a.manifest.kind) if whole else self._obj[key]
+            if whole or key is Ellipsis:
+                self._artifact.check(name, value)
+            return value
+        return _Checked(self._obj[key], self._artifact)
+
+
+class Artifact:
+    """An open artifact: ``.h5`` (read-only h5py.File), ``.manifest``, ``.path``; use as a context manager.
+
+    ``artifact[key]`` reads through the payload check of lazily verified kinds (``dataset``); ``.h5`` is
+    the raw file (already verified as a whole for the other kinds)."""
+
+    def __init__(self, path: Path, h5: h5py.File, manifest: Manifest, entries: dict[str, str] | None = None):
         self.path = path
         self.h5 = h5
         self.manifest = manifest
+        self._entries = entries  # payload entries to check reads against (lazy kinds), else None
+
+    def check(self, name: str, value: Any) -> None:
+        """Verify one dataset's value (as read) against the manifest (no-op without lazy checksums)."""
+        if self._entries is not None:
+            _check_value(self.path, self.manifest.kind, name, value, self._entries.get(name))
 
     def __enter__(self) -> Artifact:
         return self
@@ -339,24 +679,33 @@ class Artifact:
 
     def __getitem__(self, key: str) -> Any:
         try:
-            return self.h5[key]
+            obj = self.h5[key]
         except KeyError as exc:
             raise ArtifactError(f"{self.path} ({self.manifest.kind}) lacks '{key}'; the file is incomplete") from exc
+        return _Checked(obj, self) if self._entries is not None else obj
 
     def __contains__(self, key: str) -> bool:
         return key in self.h5
 
 
-def open_artifact(path: str | Path, kind: str | tuple[str, ...] | None = None) -> Artifact:
-    """Open an artifact read-only, checking its kind and schema version."""
+def open_artifact(path: str | Path, kind: str | tuple[str, ...] | None = None, *, verify: bool = True) -> Artifact:
+    """Open an artifact read-only, checking its kind and schema version and (``verify``) its payload
+    checksums: all datasets now, or for the kinds in :data:`LAZY_VERIFY_KINDS` the list of datasets now
+    and each dataset when it is read through ``artifact[key]``."""
     h5 = _open_h5(path)
     try:
         m = _manifest_of(h5, path)
         _check_kind(m, path, kind)
+        entries = None
+        if verify and m.payload is not None:
+            if m.kind in LAZY_VERIFY_KINDS:
+                entries = _check_entries(h5, m, path)
+            else:
+                verify_payload(h5, m, path)
     except BaseException:
         h5.close()
         raise
-    return Artifact(Path(path), h5, m)
+    return Artifact(Path(path), h5, m, entries)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -3,6 +3,12 @@
 
 Overrides are checked against the defaults: unknown keys, wrong types and non-finite numbers are
 rejected with a :class:`~stages.errors.UsageError` that names the key and says what is allowed.
+Stages check value ranges of the resolved config with :func:`check_ranges` (a table of
+``{"mpc.horizon": ">= 1", ...}``), and the CLI checks numeric options with :func:`check_option`.
+
+Error messages never echo a whole value or file: values are cut (:func:`stages.errors.clip`), YAML
+syntax errors give the line and column only, and a file that is not a YAML/JSON mapping is described
+(its type and size), not quoted.
 """
 
 from __future__ import annotations
@@ -10,13 +16,14 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from stages.errors import UsageError
+from stages.errors import UsageError, clip
 
 Config = dict[str, Any]
 
@@ -46,11 +53,11 @@ def _coerce(key: str, default: Any, value: Any) -> Any:
     if isinstance(default, bool):
         if isinstance(value, bool):
             return value
-        raise UsageError(f"config key '{key}' must be true or false, got {value!r}")
+        raise UsageError(f"config key '{key}' must be true or false, got {clip(value)}")
     if isinstance(default, int | float) and not isinstance(value, bool) and isinstance(value, int | float):
         if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float):
             if not value.is_integer():
-                raise UsageError(f"config key '{key}' must be an integer, got {value!r}")
+                raise UsageError(f"config key '{key}' must be an integer, got {clip(value)}")
             value = int(value)
         if isinstance(value, float) and not math.isfinite(value):
             raise UsageError(f"config key '{key}' must be a finite number, got {value!r}")
@@ -62,7 +69,7 @@ def _coerce(key: str, default: Any, value: Any) -> Any:
         return list(value)
     if isinstance(default, Mapping) and isinstance(value, Mapping):
         return value
-    raise UsageError(f"config key '{key}' must be {_type_name(default)}, got {value!r}")
+    raise UsageError(f"config key '{key}' must be {_type_name(default)}, got {clip(value)}")
 
 
 def merge(base: Mapping[str, Any], override: Mapping[str, Any] | None, *, prefix: str = "") -> Config:
@@ -74,12 +81,12 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any] | None, *, prefix
     if not override:
         return out
     if not isinstance(override, Mapping):
-        raise UsageError(f"config section '{prefix or '<root>'}' must be a mapping, got {override!r}")
+        raise UsageError(f"config section '{prefix or '<root>'}' must be a mapping, got {clip(override)}")
     for k, v in override.items():
         key = f"{prefix}{k}"
         if k not in out:
             allowed = ", ".join(sorted(out)) or "(none)"
-            raise UsageError(f"unknown config key '{key}'; allowed here: {allowed}")
+            raise UsageError(f"unknown config key {clip(key)}; allowed here: {allowed}")
         default = out[k]
         if isinstance(default, Mapping) and default and isinstance(v, Mapping):
             out[k] = merge(default, v, prefix=f"{key}.")
@@ -91,7 +98,7 @@ def merge(base: Mapping[str, Any], override: Mapping[str, Any] | None, *, prefix
 def check_finite(value: Any, key: str = "config") -> None:
     """Raise UsageError if any number inside ``value`` is NaN or infinite."""
     if isinstance(value, float) and not math.isfinite(value):
-        raise UsageError(f"'{key}' must be finite, got {value!r}")
+        raise UsageError(f"{clip(key)} must be finite, got {value!r}")
     if isinstance(value, Mapping):
         for k, v in value.items():
             check_finite(v, f"{key}.{k}" if key != "config" else str(k))
@@ -100,23 +107,65 @@ def check_finite(value: Any, key: str = "config") -> None:
             check_finite(v, f"{key}[{i}]")
 
 
+def _yaml_error(exc: yaml.YAMLError) -> str:
+    """'line L, column C: problem' of a YAML error, without the quoted source line PyYAML appends."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or type(exc).__name__
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    context = getattr(exc, "context", None)
+    extra = f" ({context})" if context and context != problem else ""
+    return f"{where}{problem}{extra}"
+
+
+def _describe(data: Any) -> str:
+    """What a parsed file holds, without quoting it: 'a string of 57 characters', 'a list of 3 items'."""
+    if isinstance(data, str):
+        return f"a string of {len(data)} characters"
+    if isinstance(data, list):
+        return f"a list of {len(data)} items"
+    return _type_name(data)
+
+
+def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
+    """A YAML (or ``.json``) file that must hold a mapping (``None`` if empty). ``what`` names it in errors
+    ("config file", "scenario"). UsageError with the line number on a syntax error; the file's content is
+    never quoted (a wrong file such as /etc/shadow is described, not echoed)."""
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"{what} {p} does not exist")
+    if not p.is_file():
+        raise UsageError(f"{what} {p} is a directory, not a YAML/JSON file")
+    is_json = p.suffix == ".json"
+    fmt = "JSON" if is_json else "YAML"
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise UsageError(f"{what} {p} is not a text file (expected {fmt}); check the path") from exc
+    except OSError as exc:
+        raise UsageError(f"{what} {p} cannot be read: {exc.strerror or exc}") from exc
+    try:
+        data = json.loads(text) if is_json else yaml.safe_load(text)
+    except json.JSONDecodeError as exc:
+        raise UsageError(f"{what} {p} is not valid JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}") from exc
+    except yaml.YAMLError as exc:
+        raise UsageError(f"{what} {p} is not valid YAML: {_yaml_error(exc)}") from exc
+    except (ValueError, RecursionError) as exc:
+        raise UsageError(f"{what} {p} is not valid {fmt} ({type(exc).__name__})") from exc
+    if data is None:
+        return None
+    if not isinstance(data, Mapping):
+        raise UsageError(f"{what} {p} must hold a {fmt} mapping of keys (`key: value` lines), but it holds "
+                         f"{_describe(data)}; check the path")
+    return dict(data)
+
+
 def load_file(path: str | Path) -> Config:
     """Read a YAML or JSON config file into a dict."""
-    p = Path(path)
-    if not p.is_file():
-        raise UsageError(f"config file {p} does not exist")
-    try:
-        text = p.read_text()
-        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (OSError, ValueError, yaml.YAMLError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise UsageError(f"config file {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {first}") from exc
+    data = read_mapping_file(path, "config file")
     if data is None:
         return {}
-    if not isinstance(data, Mapping):
-        raise UsageError(f"config file {p} must hold a mapping at the top level")
     check_finite(data)
-    return dict(data)
+    return data
 
 
 def parse_set(pairs: Iterable[str] | None) -> Config:
@@ -124,24 +173,24 @@ def parse_set(pairs: Iterable[str] | None) -> Config:
     out: Config = {}
     for pair in pairs or []:
         if "=" not in pair:
-            raise UsageError(f"--set takes KEY=VALUE, got {pair!r}")
+            raise UsageError(f"--set takes KEY=VALUE, got {clip(pair)}")
         key, raw = pair.split("=", 1)
         key = key.strip()
-        if not key:
-            raise UsageError(f"--set takes KEY=VALUE, got {pair!r}")
+        if not key or any(not part for part in key.split(".")):
+            raise UsageError(f"--set takes KEY=VALUE with KEY like section.name, got {clip(pair)}")
         try:
             value = yaml.safe_load(raw) if raw.strip() else ""
         except yaml.YAMLError as exc:
-            raise UsageError(f"--set {key}: cannot parse value {raw!r}") from exc
+            raise UsageError(f"--set {clip(key)}: cannot parse value {clip(raw)} ({_yaml_error(exc)})") from exc
         if isinstance(value, str) and value.lower() in {"nan", "+nan", "-nan", "inf", "+inf", "-inf", ".nan", ".inf"}:
-            raise UsageError(f"--set {key}: value must be finite, got {raw!r}")
+            raise UsageError(f"--set {clip(key)}: value must be finite, got {clip(raw)}")
         check_finite(value, key)
         node = out
         parts = key.split(".")
         for part in parts[:-1]:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
-                raise UsageError(f"--set {key}: '{part}' is set both as a value and as a section")
+                raise UsageError(f"--set {clip(key)}: '{part}' is set both as a value and as a section")
         node[parts[-1]] = value
     return out
 
@@ -175,3 +224,70 @@ def require(condition: bool, message: str) -> None:
     """Raise UsageError(message) unless ``condition``; for 'impossible parameter' checks in stages."""
     if not condition:
         raise UsageError(message)
+
+
+# ----------------------------------------------------------------------------------------------
+# ranges of resolved configs and of numeric options
+# ----------------------------------------------------------------------------------------------
+
+_RANGE = re.compile(r"^\s*(?:(int)\s+)?(?:(>=|>|<=|<)\s*(-?[0-9.eE+-]+)|([\[(])\s*(-?[0-9.eE+-]+)\s*,\s*(-?[0-9.eE+-]+)\s*([\])]))\s*$")
+
+
+def _in_range(value: float, rule: str) -> bool:
+    m = _RANGE.match(rule)
+    if m is None:
+        raise ValueError(f"bad range rule {rule!r}")
+    if m.group(2):
+        op, bound = m.group(2), float(m.group(3))
+        return {">": value > bound, ">=": value >= bound, "<": value < bound, "<=": value <= bound}[op]
+    lo, hi = float(m.group(5)), float(m.group(6))
+    ok_lo = value > lo if m.group(4) == "(" else value >= lo
+    ok_hi = value < hi if m.group(7) == ")" else value <= hi
+    return ok_lo and ok_hi
+
+
+def _rule_text(rule: str) -> str:
+    m = _RANGE.match(rule)
+    integer = "an integer " if m and m.group(1) else ""
+    body = rule.replace("int ", "", 1).strip()
+    if m and m.group(4):
+        return f"{integer}in {body}"
+    return f"{integer}{body}".strip()
+
+
+def _get(cfg: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = cfg
+    for part in dotted.split("."):
+        node = node[part]
+    return node
+
+
+def check_ranges(cfg: Mapping[str, Any], rules: Mapping[str, str], *, what: str = "config key") -> None:
+    """Check the numeric config keys of ``rules`` (dotted key -> rule such as ``"> 0"``, ``">= 1"``,
+    ``"int >= 1"``, ``"(0, 1]"``); a list value must have every element in range. UsageError naming the key,
+    the rule and the value otherwise. Keys absent from ``cfg`` are skipped (rules may cover variants)."""
+    for key, rule in rules.items():
+        try:
+            value = _get(cfg, key)
+        except (KeyError, TypeError):
+            continue
+        items = list(value) if isinstance(value, list | tuple) else [value]
+        for v in items:
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                continue  # types are checked by merge()
+            ok = math.isfinite(v) and _in_range(float(v), rule)
+            if rule.lstrip().startswith("int") and float(v) != int(v):
+                ok = False
+            if not ok:
+                shown = clip(value) if isinstance(value, list | tuple) else repr(v)
+                raise UsageError(f"{what} '{key}' must be {_rule_text(rule)}, got {shown}")
+
+
+def check_option(name: str, value: float | int | None, rule: str = "> 0") -> None:
+    """A numeric command-line option (``--time-limit``): finite and in ``rule``; ``None`` (not given) passes."""
+    if value is None:
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UsageError(f"{name} must be a finite number, got {value!r}")
+    if not _in_range(float(value), rule):
+        raise UsageError(f"{name} must be {_rule_text(rule)}, got {value!r}")

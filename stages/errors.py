@@ -1,11 +1,16 @@
 """The project's error types. The CLI maps each to an exit code and prints its message as one line.
 
 Exit codes (documented in the README):
-  0 ok, 1 runtime failure, 2 usage error (bad option, config, scenario or output path),
-  3 missing, corrupt or incompatible input artifact.
+  0 ok, 1 runtime failure, 2 usage error (bad option, config or scenario, an existing or locked output),
+  3 missing, corrupt or incompatible input artifact, 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
+
+import errno
+import os
+from pathlib import Path
+from typing import Any
 
 
 class GmmlocoError(Exception):
@@ -24,6 +29,10 @@ class OutputExistsError(UsageError):
     """The output path already exists and ``--force`` was not given."""
 
 
+class OutputLockedError(UsageError):
+    """Another gmmloco process is writing the same output (its lock file is held)."""
+
+
 class ArtifactError(GmmlocoError):
     """An input artifact is missing, unreadable, corrupt, of the wrong kind or of an unknown schema."""
 
@@ -34,3 +43,49 @@ class ModelNotFoundError(GmmlocoError):
     """The Go2 model (mujoco-menagerie ``unitree_go2``) could not be found."""
 
     exit_code = 3
+
+
+class DiskFullError(GmmlocoError):
+    """Writing an output failed because its file system is full (ENOSPC) or over quota (EDQUOT)."""
+
+    exit_code = 1
+
+
+#: errno values that mean "the file system has no room for this write"
+NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)})
+
+
+def clip(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` for an error message, cut to ``limit`` characters (huge YAML scalars stay short)."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    size = f"{len(value)} characters" if isinstance(value, str | bytes) else f"{len(text)} characters as text"
+    return f"{text[: limit - 3]}... ({size})"
+
+
+def mount_point(path: str | Path) -> Path:
+    """The mount point (file-system root) that holds ``path`` (or its nearest existing parent)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    while not os.path.ismount(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def disk_full(path: str | Path, exc: OSError | None = None) -> DiskFullError:
+    """The error for a write to ``path`` that ran out of space; says what was kept."""
+    dev = mount_point(path)
+    why = " (disk quota exceeded)" if exc is not None and exc.errno == getattr(errno, "EDQUOT", None) else ""
+    return DiskFullError(f"no space left on {dev}{why} writing {path}; free some space (`df -h {dev}`) or write "
+                         "elsewhere, then rerun (existing files were not replaced)")
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """True for an OSError (h5py's included) that means the device is full."""
+    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS:
+        return True
+    # h5py reports some write failures without errno, only in the message
+    text = str(exc)
+    return isinstance(exc, OSError) and ("No space left on device" in text or "errno = 28" in text)

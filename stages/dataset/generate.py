@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from stages import artifact
-from stages.config import require
+from stages.config import check_ranges, require
 from stages.dataset.defaults import fingerprint
 from stages.dataset.quality import summarise, trajectory_sums
 from stages.dataset.rollout import TrajectoryResult, Worker
@@ -54,7 +54,34 @@ def _ray_run(cfg: dict[str, Any], index: int) -> TrajectoryResult:
     return _WORKER.run(index)
 
 
+#: Allowed ranges of the numeric config keys (stages.config.check_ranges); lists: every element.
+RANGES: dict[str, str] = {
+    "seed": "int >= 0", "valid_every": "int >= 0", "sim.time_step": "> 0", "sim.control_rate": "> 0",
+    "record.contact_threshold": ">= 0", "fall.min_height": ">= 0", "fall.max_tilt": "> 0",
+    **{f"storage.{k}": "int [0, 10]" for k in ("position", "velocity", "joint_velocity", "torque", "quaternion")},
+    "commands.vel_range": ">= 0", "commands.yaw_rate_range": ">= 0", "commands.height_range": "> 0",
+    "commands.p_new": "[0, 1]", "commands.interp_ticks": "int >= 1", "commands.wait_ticks": "int >= 0",
+    "commands.rate": "> 0",
+    "controller.mpc_rate": "> 0", "controller.swing_height": ">= 0", "controller.swing_kp": ">= 0",
+    "controller.swing_kd": ">= 0", "controller.swing_touchdown_depth": ">= 0", "controller.base_kp": ">= 0",
+    "controller.base_kd": ">= 0", "controller.rot_kp": ">= 0", "controller.rot_kd": ">= 0",
+    "controller.raibert_k": ">= 0", "controller.ref_max_yaw_error": "> 0",
+    "gait.swing_time": "> 0", "gait.double_support_max": ">= 0", "gait.double_support_min": ">= 0",
+    "gait.speed_ref": "> 0", "gait.yaw_lever": ">= 0",
+    "mpc.horizon": "int >= 1", "mpc.dt": "> 0", "mpc.mu": "> 0", "mpc.f_max": "> 0", "mpc.q_weights": ">= 0",
+    "mpc.r_weight": ">= 0", "mpc.eps": "> 0", "mpc.max_iter": "int >= 1",
+    "wbc.w_force": ">= 0", "wbc.w_base": ">= 0", "wbc.w_reg": ">= 0", "wbc.k_stance": ">= 0", "wbc.mu": "> 0",
+    "wbc.f_max": "> 0", "wbc.eps": "> 0", "wbc.max_iter": "int >= 1",
+}
+
+
 def validate(cfg: dict[str, Any]) -> None:
+    check_ranges(cfg, RANGES)
+    require(len(cfg["commands"]["height_range"]) == 2 and cfg["commands"]["height_range"][0] <= cfg["commands"]["height_range"][1],
+            f"commands.height_range must be [low, high] (m), got {cfg['commands']['height_range']}")
+    require(cfg["gait"]["double_support_min"] <= cfg["gait"]["double_support_max"],
+            "gait.double_support_min must be <= gait.double_support_max")
+    require(len(cfg["mpc"]["q_weights"]) == 12, "mpc.q_weights must hold 12 weights (the SRBD state)")
     require(int(cfg["num_trajectories"]) >= 1, f"--num-trajectories must be at least 1, got {cfg['num_trajectories']}")
     require(float(cfg["duration"]) > 0, f"--duration must be positive (seconds), got {cfg['duration']}")
     fps = int(cfg["record"]["fps"])
@@ -128,11 +155,24 @@ def _simulate_ray(cfg: dict[str, Any], indices: list[int], address: str) -> Iter
 
 def run(
     cfg: dict[str, Any], out: str | Path, *, force: bool = False, resume: bool = False,
-    progress: Progress | None = None, command: str | None = None,
+    progress: Progress | None = None, command: str | None = None, warn: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Generate the dataset at ``out``; returns the summary (also stored in the manifest's metrics)."""
+    """Generate the dataset at ``out``; returns the summary (also stored in the manifest's metrics).
+
+    Holds the output's lock (:func:`stages.artifact.output_lock`) for the whole run, so a second run on
+    the same ``out`` is refused instead of deleting this run's parts. ``warn(message)`` gets notes such as
+    a part file that could not be read on ``--resume`` (it is deleted and simulated again)."""
     validate(cfg)
     out = Path(out)
+    artifact.check_output(out, force=True)  # directory / permission problems, before taking the lock
+    with artifact.output_lock(out):
+        return _run_locked(cfg, out, force=force, resume=resume, progress=progress, command=command, warn=warn)
+
+
+def _run_locked(
+    cfg: dict[str, Any], out: Path, *, force: bool, resume: bool, progress: Progress | None,
+    command: str | None, warn: Callable[[str], None] | None,
+) -> dict[str, Any]:
     t_start = time.perf_counter()
     fp = fingerprint(cfg)
     store = PartStore(out)
@@ -159,6 +199,11 @@ def run(
                 r = store.load(i)
                 if r is not None:
                     done[i] = r
+                    continue
+                if warn:
+                    warn(f"{store.part_path(i)} is truncated or unreadable; deleted it, trajectory {i} is "
+                         "simulated again")
+                store.drop(i)
         if out.exists():
             for i, r in load_existing(out, fp).items():
                 done.setdefault(i, r)

@@ -25,6 +25,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ import numpy as np
 from stages import artifact
 from stages.dataset.layout import FIELDS, FPS, traj_name, validate_trajectory
 from stages.dataset.rollout import TrajectoryResult
-from stages.errors import ArtifactError, UsageError
+from stages.errors import ArtifactError, UsageError, disk_full, is_disk_full
 
 
 def parts_dir(out: Path) -> Path:
@@ -69,31 +70,35 @@ class PartStore:
             return None
 
     def _write_atomic(self, path: Path, data: bytes) -> None:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+        self._atomic(path, lambda f: f.write(data))
+
+    def _atomic(self, path: Path, write: Any) -> None:
+        """Write ``path`` through a temporary file (fsync, rename); a full disk is a DiskFullError."""
+        tmp = None
         try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
             with os.fdopen(fd, "wb") as f:
-                f.write(data)
+                write(f)
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, path)
+        except OSError as exc:
+            if is_disk_full(exc):  # the parts saved so far are complete; --resume continues from them
+                raise disk_full(path, exc) from exc
+            raise
         finally:
-            if os.path.exists(tmp):
+            if tmp is not None and os.path.exists(tmp):
                 os.unlink(tmp)
 
     def save(self, r: TrajectoryResult) -> None:
         meta = {"index": r.index, "seed": r.seed, "fell": r.fell, "reason": r.reason, "sim_time": r.sim_time,
                 "wall_time": r.wall_time, "cpu_time": r.cpu_time, "stats": r.stats}
         arrays = {f"a_{k}": v for k, v in (r.arrays or {}).items()}
-        fd, tmp = tempfile.mkstemp(prefix=f".{traj_name(r.index)}.tmp-", suffix=".npz", dir=self.dir)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.dir / f"{traj_name(r.index)}.npz")
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        self._atomic(self.part_path(r.index),
+                     lambda f: np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays))
+
+    def part_path(self, index: int) -> Path:
+        return self.dir / f"{traj_name(index)}.npz"
 
     def indices(self) -> list[int]:
         out = []
@@ -105,16 +110,27 @@ class PartStore:
         return sorted(out)
 
     def load(self, index: int) -> TrajectoryResult | None:
-        """A saved trajectory, or None if its file is unreadable (it is then simulated again)."""
-        p = self.dir / f"{traj_name(index)}.npz"
+        """A saved trajectory, or None if its file is unreadable: truncated, not a numpy archive, or lacking
+        a field (the caller then deletes it and simulates that trajectory again)."""
+        p = self.part_path(index)
         try:
             with np.load(p, allow_pickle=False) as z:
                 meta = json.loads(z["meta"].tobytes().decode())
                 arrays = {k[2:]: z[k] for k in z.files if k.startswith("a_")} or None
-        except (OSError, ValueError, KeyError):
+            r = TrajectoryResult(meta["index"], meta["seed"], meta["fell"], meta["reason"], arrays,
+                                 meta["sim_time"], meta["wall_time"], meta["cpu_time"], meta.get("stats", {}))
+            if r.index != index or (not r.fell and arrays is None):
+                return None
+            if arrays is not None:
+                validate_trajectory(arrays, p.name)
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile):
             return None
-        return TrajectoryResult(meta["index"], meta["seed"], meta["fell"], meta["reason"], arrays,
-                                meta["sim_time"], meta["wall_time"], meta["cpu_time"], meta.get("stats", {}))
+        return r
+
+    def drop(self, index: int) -> None:
+        """Delete an unreadable part file (so that trajectory is simulated again)."""
+        with contextlib.suppress(FileNotFoundError):
+            self.part_path(index).unlink()
 
     def remove(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
@@ -163,9 +179,7 @@ def _create_compact(out: Path, manifest: artifact.Manifest, force: bool) -> Iter
     with artifact.atomic_path(out, force=force) as tmp:
         with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
             yield h5
-            h5.attrs["kind"] = manifest.kind
-            h5.attrs["schema_version"] = manifest.schema_version
-            h5.attrs[artifact.MANIFEST_ATTR] = manifest.to_json()
+            artifact.finish(h5, manifest)
 
 
 def write_dataset(

@@ -50,9 +50,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from stages.errors import UsageError
+from stages.config import read_mapping_file
+from stages.errors import UsageError, clip
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
 VAE_KINDS = ("autoregressive", "spline")
@@ -140,31 +140,32 @@ class _Ctx:
 
     def keys(self, d: Any, field: str, allowed: set[str]) -> dict:
         if not isinstance(d, Mapping):
-            self.fail(field, f"must be a mapping with keys from {sorted(allowed)}, got {d!r}")
+            self.fail(field, f"must be a mapping with keys from {sorted(allowed)}, got {clip(d)}")
         for k in d:
             if k not in allowed:
-                where = f"{field}.{k}" if field else str(k)
+                name = str(k) if len(str(k)) <= 60 else str(k)[:57] + "..."
+                where = f"{field}.{name}" if field else name
                 self.fail(where, f"is not a known key; allowed here: {', '.join(sorted(allowed))}")
         return dict(d)
 
     def number(self, v: Any, field: str, *, positive: bool = False, nonneg: bool = False) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            self.fail(field, f"must be a finite number, got {v!r}")
+            self.fail(field, f"must be a finite number, got {clip(v)}")
         if positive and v <= 0:
-            self.fail(field, f"must be > 0, got {v!r}")
+            self.fail(field, f"must be > 0, got {clip(v)}")
         if nonneg and v < 0:
-            self.fail(field, f"must be >= 0, got {v!r}")
+            self.fail(field, f"must be >= 0, got {clip(v)}")
         return float(v)
 
     def integer(self, v: Any, field: str, minimum: int = 1) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-            self.fail(field, f"must be an integer >= {minimum}, got {v!r}")
+            self.fail(field, f"must be an integer >= {minimum}, got {clip(v)}")
         return int(v)
 
     def vec(self, v: Any, field: str, n: int = 2, *, positive: bool = False) -> tuple[float, ...]:
         what = f"a list of {n} {'positive ' if positive else ''}numbers"
         if not isinstance(v, list | tuple) or len(v) != n:
-            self.fail(field, f"must be {what}, got {v!r}")
+            self.fail(field, f"must be {what}, got {clip(v)}")
         return tuple(self.number(x, f"{field}[{i}]", positive=positive) for i, x in enumerate(v))
 
     def interval(self, v: Any, field: str) -> tuple[float, float]:
@@ -174,7 +175,7 @@ class _Ctx:
     def string(self, v: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
         if not isinstance(v, str) or (choices and v not in choices):
             allowed = f"one of {', '.join(choices)}" if choices else "a string"
-            self.fail(field, f"must be {allowed}, got {v!r}")
+            self.fail(field, f"must be {allowed}, got {clip(v)}")
         return v
 
 
@@ -201,7 +202,7 @@ def _shapes(ctx: _Ctx, d: Any, field: str, allowed: set[str]) -> tuple[list, lis
 
 def _as_list(ctx: _Ctx, v: Any, field: str) -> list:
     if not isinstance(v, list):
-        ctx.fail(field, f"must be a list, got {v!r}")
+        ctx.fail(field, f"must be a list, got {clip(v)}")
     return v
 
 
@@ -325,14 +326,11 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
 
 def load_scenario_file(path: str | Path) -> Scenario:
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise UsageError(f"scenario file {p} does not exist; `gmmloco plan --list-scenarios` shows the built-ins")
-    try:
-        text = p.read_text()
-        data = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (OSError, ValueError, yaml.YAMLError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise UsageError(f"scenario {p} is not valid {'JSON' if p.suffix == '.json' else 'YAML'}: {first}") from exc
+    data = read_mapping_file(p, "scenario")
+    if data is None:
+        raise UsageError(f"scenario {p} is empty; it needs at least a 'name'")
     return parse_scenario(data, str(p))
 
 

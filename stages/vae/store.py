@@ -124,6 +124,12 @@ def read_vae(path: str | Path, expect_model: str | None = None) -> dict[str, Any
             }
         except KeyError as exc:
             raise ArtifactError(f"{path} is an incomplete vae artifact ({exc}); retrain it") from exc
+        if a.manifest.payload is None and out["model_id"]:  # no checksums (older file): check the model id
+            mid = model_id(model, out["model_config"], out["params"], {**out["norm"], **out["stats"]})
+            if mid != out["model_id"]:
+                raise ArtifactError(f"{path} is corrupt or incomplete: its parameters do not match its model_id "
+                                    "(a parameter was damaged, removed or edited); retrain it with "
+                                    "`gmmloco train-vae` or restore a copy")
     return out
 
 
