@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads th
 
 from rich.text import Text
 
-from gmmloco_cli.common import STATE, err_console
+from gmmloco_cli.common import STATE, command_resources, err_console
 from stages import __version__
 from stages.errors import GmmlocoError, disk_full, is_disk_full
 
@@ -110,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
     try:
-        result = app(args=args, prog_name="gmmloco", standalone_mode=False)
+        with command_resources():  # output locks held by the command are released here, also on errors
+            result = app(args=args, prog_name="gmmloco", standalone_mode=False)
         if result == 130:  # Typer >= 0.26 turns KeyboardInterrupt into a silent Exit(130)
             return _interrupted()
         return result if isinstance(result, int) else 0

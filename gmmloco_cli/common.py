@@ -16,9 +16,9 @@ import sys
 import time
 import unicodedata
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import Any
+from contextlib import AbstractContextManager, ExitStack, contextmanager
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 from rich.console import Console
 from rich.table import Table
@@ -29,9 +29,35 @@ from rich.text import Text
 class State:
     verbose: int = 0
     quiet: bool = False
+    #: resources a command holds until it ends (output locks); opened and closed by ``app.main``
+    resources: list[ExitStack] = field(default_factory=list)
 
 
 STATE = State()
+_T = TypeVar("_T")
+
+
+@contextmanager
+def command_resources() -> Iterator[ExitStack]:
+    """What ``app.main`` wraps each command in: everything :func:`hold` enters is released at its end."""
+    with ExitStack() as stack:
+        STATE.resources.append(stack)
+        try:
+            yield stack
+        finally:
+            STATE.resources.remove(stack)
+
+
+def hold(cm: AbstractContextManager[_T]) -> _T:
+    """Enter ``cm`` (e.g. ``stages.artifact.output_lock(out)``) until the running command ends, whether it
+    returns or fails; ``with`` without re-indenting the command's body."""
+    if not STATE.resources:  # called outside app.main (a library user): keep it until the process ends
+        import atexit
+
+        stack = ExitStack()
+        atexit.register(stack.close)
+        STATE.resources.append(stack)
+    return STATE.resources[-1].enter_context(cm)
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 out_console = Console(highlight=False, soft_wrap=True)
 

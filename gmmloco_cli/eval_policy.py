@@ -26,8 +26,10 @@ def eval_policy(
     from stages.errors import UsageError
     from stages.policy import evaluate, reference, store
 
-    if num is not None and num < 1:
-        raise UsageError(f"--num must be >= 1, got {num}")
+    from stages.config import check_option
+
+    check_option("--num", num, ">= 1")
+    check_option("--seed", seed, ">= 0")
     if model not in ("scene", "scene_mjx"):
         raise UsageError(f"--model must be scene or scene_mjx, got {model!r}")
     if split not in ("valid", "train", "all"):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, hold, log, progress, warn
 from stages.shipped import DATASET, shipped, vae_path
 
 
@@ -20,6 +20,50 @@ def load_vae(path: Path):
     from stages.vae import load_latent_model
 
     return load_latent_model(path)
+
+
+def vae_choice(vae: str | None, scenario_vae: str | None, config_file: Path | None, sets: list[str]) -> str:
+    """The VAE to plan with: --vae, else the config's ``vae`` key (--set before --config), else the
+    scenario's, else autoregressive. A config ``vae`` that --vae overrides gets a note."""
+    from stages import config as C
+    from stages.errors import UsageError, clip
+
+    given = [(f"--set vae={v}" if src == "set" else f"vae: {v} in {config_file}", v)
+             for src, cfg in (("set", C.parse_set(sets)), ("file", C.load_file(config_file) if config_file else {}))
+             if (v := cfg.get("vae")) is not None]
+    for _, v in given:
+        if not isinstance(v, str) or not v:
+            raise UsageError(f"config key 'vae' must be a VAE name or artifact path (a string), got {clip(v)}")
+    if vae is not None:
+        for what, v in given:
+            if v != vae:
+                log(f"note: --vae {vae} overrides {what}")
+        return vae
+    return given[0][1] if given else (scenario_vae or "autoregressive")
+
+
+def goal_warnings(sc) -> list[str]:
+    """Goals (and the start) that lie inside an obstacle of the scenario: the plan cannot reach them."""
+    import numpy as np
+
+    from stages.execute.scene import Circle, Rect, inside
+
+    shapes = [(f"obstacles.circles[{i}]", Circle(c[0], c[1], r)) for i, (c, r) in enumerate(sc.circles)]
+    shapes += [(f"obstacles.rectangles[{i}]", Rect(c[0], c[1], size[0], size[1], yaw))
+               for i, (c, size, yaw) in enumerate(sc.rectangles)]
+    points = [("goals.end", sc.goal_end), ("goals.mid", sc.goal_mid), ("start.xy", sc.start_xy)]
+    points += [(f"goals.sequence[{i}]", g) for i, g in enumerate(sc.goal_sequence)]
+    out = []
+    for name, xy in points:
+        if xy is None:
+            continue
+        for shape_name, shape in shapes:
+            if bool(inside(shape, np.asarray(xy, float)[None])[0]):
+                what = "the robot cannot start" if name == "start.xy" else "the plan cannot reach it"
+                out.append(f"{name} ({xy[0]:g}, {xy[1]:g}) lies inside {shape_name} of scenario {sc.source}; "
+                           f"{what} (move it out of the obstacle)")
+                break
+    return out
 
 
 def _list(as_json: bool) -> None:
@@ -83,22 +127,25 @@ def plan(
     if scenario is None:
         raise UsageError("--scenario is required (a built-in id such as wall_gap, or a file); see --list-scenarios")
     from stages import artifact
+    from stages import config as C
     from stages.plan import stage
     from stages.plan.scenario import load_scenario
 
+    for name, value, rule in (("--horizon", horizon, "> 0"), ("--iterations", iterations, ">= 1"),
+                              ("--components", components, ">= 1"), ("--samples", samples, ">= 2"),
+                              ("--seed", seed, ">= 0"), ("--eval", eval_starts, ">= 1"),
+                              ("--eval-goals", eval_goals, ">= 1"), ("--eval-seeds", eval_seeds, ">= 1")):
+        C.check_option(name, value, rule)
     sc = load_scenario(scenario)
-    vae_file, vae_label = vae_path(vae or sc.vae or "autoregressive")
-    if eval_starts is not None:
-        if eval_starts < 1 or eval_goals < 1 or eval_seeds < 1:
-            raise UsageError("--eval, --eval-goals and --eval-seeds must be >= 1")
-        for p in (out, plot):
-            if p is not None:
-                artifact.check_output(p, force)
-    else:
+    for message in goal_warnings(sc):
+        warn(message)
+    if eval_starts is None:
         out = out or Path("plan.h5")
-        artifact.check_output(out, force)
-        if plot is not None:
-            artifact.check_output(plot, force)
+    for p in (out, plot):
+        if p is not None:
+            artifact.check_output(p, force)
+    vae_file, vae_label = vae_path(vae_choice(vae, sc.vae, config_file, sets))
+    hold(artifact.output_lock(out, plot))
     model = load_vae(vae_file)
     options = {"horizon_s": horizon, "iterations": iterations, "components": components, "samples": samples,
                "seed": seed, "vae": vae_label}
@@ -150,9 +197,10 @@ def _replot(path: Path, plot: Path | None, force: bool, as_json: bool) -> None:
 
     if plot is None:
         raise UsageError("--replot needs --plot PNG (the file to draw)")
-    from stages.artifact import check_output
+    from stages.artifact import check_output, output_lock
 
     check_output(plot, force)
+    hold(output_lock(plot))
     p = read_plan(path)
     sc = parse_scenario(p["scenario"], f"{path}:scenario")
     m = p["manifest"].metrics

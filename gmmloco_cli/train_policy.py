@@ -6,7 +6,25 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, hold, log, progress
+
+#: Ranges of numeric config keys that stages.policy.config.validate leaves open (stages.config.check_ranges).
+POLICY_RANGES: dict[str, str] = {
+    "seed": "int >= 0", "dataset.max_trajectories": "int >= 0",
+    "env.joint_frictionloss": ">= 0", "env.xy_err_clip": "> 0", "env.termination_height": ">= 0",
+    "env.contact_height": ">= 0", "env.kd": ">= 0",
+    **{f"env.obs_noise.{k}": ">= 0" for k in ("angvel", "joint_pos", "joint_vel", "gravity")},
+    **{f"env.init_noise.{k}": ">= 0" for k in ("pos_xy", "yaw_deg", "linvel", "angvel")},
+    "env.push.velocity": ">= 0", "randomization.com_offset": ">= 0", "randomization.base_mass_offset": ">= 0",
+    "randomization.joint_offset": ">= 0", "randomization.friction": ">= 0",
+    **{f"randomization.{k}": "> 0" for k in ("frictionloss_scale", "armature_scale", "mass_scale", "damping_scale",
+                                             "kp_scale", "kd_scale")},
+    **{f"rewards.sharpness.{k}": "> 0" for k in ("base_pos_xy", "base_pos_z", "base_linvel", "base_rot",
+                                                 "base_angvel", "feet_pos")},
+    "rewards.q_limit_margin": "(0, 1]", "rewards.q_vel_margin": "(0, 1]", "rewards.calf_default_weight": ">= 0",
+    "ppo.clipping_epsilon": "> 0", "ppo.entropy_cost": ">= 0", "ppo.max_grad_norm": "> 0",
+    "ppo.reward_scaling": "> 0", "ppo.num_timesteps": "int >= 1",
+}
 
 
 def train_policy(
@@ -32,6 +50,10 @@ def train_policy(
     from stages.policy import config as PC
     from stages.policy import reference, store, train
 
+    C.check_option("--time-limit", time_limit, "> 0")
+    C.check_option("--timesteps", timesteps, ">= 1")
+    C.check_option("--num-envs", num_envs, ">= 1")
+    C.check_option("--seed", seed, ">= 0")
     t0 = time.monotonic()
     resumed = None
     base = PC.default_config()
@@ -41,6 +63,7 @@ def train_policy(
     cfg = C.resolve(base, config_file=config_file, sets=sets,
                     options={"ppo.num_timesteps": timesteps, "ppo.num_envs": num_envs, "seed": seed})
     PC.validate(cfg)
+    C.check_ranges(cfg, POLICY_RANGES)
     if resumed is not None:
         for key in ("network",):
             if cfg[key] != C.merge(PC.default_config(), resumed.config)[key]:
@@ -49,6 +72,8 @@ def train_policy(
             raise UsageError("--resume: env.lookahead differs from the resumed policy's (observation size)")
     in_place = resume is not None and Path(resume).resolve() == Path(out).resolve()
     artifact.check_output(out, force or in_place)
+    png = plot if plot is not None else out.with_name(out.stem + "_curves.png")
+    hold(artifact.output_lock(out, png))
     resume_sha = artifact.sha256_file(resume) if resume is not None else None
 
     bank, names = reference.load_bank(dataset, cfg["dataset"]["split"], cfg["dataset"]["max_trajectories"])
@@ -77,7 +102,6 @@ def train_policy(
 
         result = train.run(cfg, bank, progress=on_progress, checkpoint=save, resume=resumed, time_limit=time_limit)
     save(result)
-    png = plot if plot is not None else out.with_name(out.stem + "_curves.png")
     try:
         from stages.policy.plot import plot_curves
 

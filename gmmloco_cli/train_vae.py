@@ -12,11 +12,41 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, hold, log, progress
+
+#: Allowed ranges of the numeric config keys of both VAE kinds (stages.config.check_ranges; keys a model
+#: lacks are skipped). The stages' own validate() adds the relations between keys.
+VAE_RANGES: dict[str, str] = {
+    "seed": "int >= 0", "checkpoint_every_s": "> 0", "data.num_trajectories": "int >= 0",
+    "stats.num_trajectories": "int >= 0",
+    "model.latent_dim": "int >= 1", "model.steps": "int >= 1", "model.encoder_hidden": "int >= 1",
+    "model.decoder_hidden": "int >= 1", "model.knots_per_15s": "> 0", "model.r_min": ">= 0",
+    "model.ridge_lambda": ">= 0", "model.filter_alpha": "(0, 1]",
+    "train.epochs": "int >= 1", "train.iterations": "int >= 1", "train.batch_size": "int >= 1",
+    "train.rollouts": "int >= 1", "train.lr_start": "> 0", "train.lr_end": "> 0", "train.lr": "> 0",
+    "train.beta": ">= 0", "train.alpha_contact": ">= 0", "train.alpha_spline": ">= 0", "train.chunk": "int >= 1",
+    "train.slice_steps": "int >= 2", "train.schedule": "[0, 1]",
+    "eval.num_trajectories": "int >= 1", "eval.horizon_s": "> 0", "eval.prior_rollouts": "int >= 1",
+    "eval.slip_rollouts": "int >= 1", "eval.slip_threshold_m": ">= 0",
+}
 
 
 def _plots_dir(out: Path, plots: Path | None) -> Path:
     return plots if plots is not None else out.with_name(out.stem + "_plots")
+
+
+def _check_plots(folder: Path, force: bool) -> None:
+    """Refuse (before any work) to overwrite a plots folder's metrics.json without --force."""
+    from stages import artifact
+    from stages.errors import OutputExistsError, UsageError
+
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--plots {folder} is a file; give a folder for the PNGs and metrics.json")
+    metrics = folder / "metrics.json"
+    if metrics.exists() and not force:
+        raise OutputExistsError(f"{metrics} already exists (from an earlier evaluation); pass --force to "
+                                "overwrite it, or --plots DIR for another folder")
+    artifact.check_output(metrics, True)
 
 
 def _write_outputs(model: str, cfg: dict, curves: dict, plot: dict, metrics: dict, folder: Path) -> dict:
@@ -32,7 +62,10 @@ def _write_outputs(model: str, cfg: dict, curves: dict, plot: dict, metrics: dic
         log(f"plots skipped ({exc}); make them later with `gmmloco eval-vae OUT --dataset D`")
         result["plots"] = f"skipped: {exc}"
     mpath = folder / "metrics.json"
-    mpath.write_text(json.dumps(metrics, indent=1, default=float))
+    from stages import artifact
+
+    with artifact.atomic_path(mpath, force=True) as tmp:
+        tmp.write_text(json.dumps(metrics, indent=1, default=float))
     result["metrics_json"] = str(mpath)
     return result
 
@@ -90,13 +123,20 @@ def train_vae(
         raise UsageError("--iterations is for --model spline; the autoregressive model takes --epochs")
     if model == "spline" and (epochs is not None or no_contact_context):
         raise UsageError("--epochs and --no-contact-context are for --model autoregressive; spline takes --iterations")
-    if time_budget is not None and time_budget <= 0:
-        raise UsageError(f"--time-budget must be > 0 seconds, got {time_budget}")
+    config.check_option("--time-budget", time_budget, "> 0")
+    config.check_option("--epochs", epochs, ">= 1")
+    config.check_option("--iterations", iterations, ">= 1")
+    config.check_option("--num-trajectories", num_trajectories, ">= 0")
+    config.check_option("--batch-size", batch_size, ">= 1")
+    config.check_option("--seed", seed, ">= 0")
     if not dataset.exists():
         from stages.errors import ArtifactError
 
         raise ArtifactError(f"dataset {dataset} does not exist; make one with `gmmloco gen-dataset`")
     artifact.check_output(out, force)
+    plots_dir = _plots_dir(out, plots)
+    _check_plots(plots_dir, force)
+    hold(artifact.output_lock(out, plots_dir / "metrics.json"))
     ckpt = store.checkpoint_path(out)
     options = {
         "seed": seed,
@@ -124,6 +164,7 @@ def train_vae(
         if ckpt.exists() and not force:
             raise UsageError(f"a checkpoint {ckpt} exists; pass --resume to continue it or --force to start over")
         cfg = config.resolve(defaults, config_file=config_file, sets=sets, options=options)
+    config.check_ranges(cfg, VAE_RANGES)
     total = cfg["train"]["epochs"] if model == "autoregressive" else cfg["train"]["iterations"]
     unit = "epoch" if model == "autoregressive" else "iteration"
 
@@ -154,7 +195,7 @@ def train_vae(
                                       metrics=res.metrics)
     mid = store.write_vae(out, manifest, model=model, model_config=res.model_config, params=res.params,
                           norm=res.norm, stats=res.stats, curves=res.curves, force=force)
-    extra = _write_outputs(model, cfg, res.curves, res.plot, {**res.metrics, "model_id": mid}, _plots_dir(out, plots))
+    extra = _write_outputs(model, cfg, res.curves, res.plot, {**res.metrics, "model_id": mid}, plots_dir)
     if ckpt.exists():
         ckpt.unlink()
     emit({"complete": True, "out": str(out), "model": model, "model_id": mid, unit + "s": res.progress,
@@ -166,14 +207,20 @@ def eval_vae(
     dataset: Path = typer.Option(..., "--dataset", help="Dataset artifact to evaluate on (its valid split)."),
     plots: Path | None = typer.Option(None, "--plots", help="Folder for PNGs and metrics.json (default <vae>_plots/)."),
     set_eval: list[str] = typer.Option([], "--set", help="Override an eval.* key, e.g. --set eval.num_trajectories=50."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing metrics.json (and PNGs) in the plots folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
     """Recompute a stored VAE's evaluation metrics and figures (loss curves from the artifact)."""
-    from stages import config
-    from stages.errors import UsageError
+    from stages import artifact, config
+    from stages.errors import UsageError, clip
     from stages.vae import run as R
     from stages.vae import store
 
+    for s in set_eval:
+        if not s.startswith("eval."):
+            raise UsageError(f"eval-vae --set only takes eval.* keys, got {clip(s)}")
+    plots_dir = _plots_dir(vae, plots)
+    _check_plots(plots_dir, force)
     stored = store.read_vae(vae)
     if not dataset.exists():
         from stages.errors import ArtifactError
@@ -181,15 +228,14 @@ def eval_vae(
         raise ArtifactError(f"dataset {dataset} does not exist")
     base = R.default_config(stored["model"])
     cfg = config.merge(base, stored["manifest"].config)
-    for s in set_eval:
-        if not s.startswith("eval."):
-            raise UsageError(f"eval-vae --set only takes eval.* keys, got {s!r}")
     cfg = config.resolve(cfg, sets=set_eval)
+    config.check_ranges(cfg, {k: v for k, v in VAE_RANGES.items() if k.startswith("eval.")})
+    hold(artifact.output_lock(plots_dir / "metrics.json"))
     out = R.Output(stored["model"], stored["model_config"], stored["params"], stored["norm"],
                    {k: float(v) for k, v in stored["stats"].items()}, stored["curves"], True, 0)
     metrics, plot = R.evaluate(out, cfg, dataset)
     extra = _write_outputs(stored["model"], cfg, stored["curves"], plot, {**metrics, "model_id": stored["model_id"]},
-                           _plots_dir(vae, plots))
+                           plots_dir)
     emit({"vae": str(vae), "model": stored["model"], "model_id": stored["model_id"], **extra, "metrics": metrics},
          as_json=as_json, title=f"eval-vae {stored['model']}")
 

@@ -126,6 +126,11 @@ def _describe(data: Any) -> str:
     return _type_name(data)
 
 
+#: characters no config or scenario key has; a top-level key with one means the file is something else
+#: (a line of /etc/passwd parses as a YAML key) and is not quoted back
+_NOT_IN_KEYS = frozenset(":$=\t\r\n\\")
+
+
 def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
     """A YAML (or ``.json``) file that must hold a mapping (``None`` if empty). ``what`` names it in errors
     ("config file", "scenario"). UsageError with the line number on a syntax error; the file's content is
@@ -156,6 +161,9 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
     if not isinstance(data, Mapping):
         raise UsageError(f"{what} {p} must hold a {fmt} mapping of keys (`key: value` lines), but it holds "
                          f"{_describe(data)}; check the path")
+    if any(isinstance(k, str) and (len(k) > 100 or any(c in k for c in _NOT_IN_KEYS)) for k in data):
+        raise UsageError(f"{what} {p} does not look like a gmmloco {fmt} file: its top-level keys are not "
+                         "config names (expected `key: value` lines); check the path")
     return dict(data)
 
 
