@@ -66,6 +66,13 @@ def _constraints() -> dict[str, str]:
     return pins
 
 
+def _version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
 def check_packages() -> list[Check]:
     pins = _constraints()
     out = []
@@ -150,6 +157,7 @@ def check_drake() -> Check:
 
 def check_artifacts() -> list[Check]:
     from gmmloco_cli.info import verify
+    from stages.artifact import read_manifest
     from stages.errors import GmmlocoError
     from stages.shipped import DATASET, POLICY, VAES, shipped
 
@@ -170,6 +178,10 @@ def check_artifacts() -> list[Check]:
             continue
         if r["verified"]:
             out.append(Check(name, "ok", f"{kind}, {r['datasets']} datasets verified in {time.perf_counter() - t0:.1f} s"))
+            made_with = read_manifest(path).environment.get("mujoco")
+            if kind == "policy" and made_with and made_with != _version("mujoco"):
+                out.append(Check(f"{name} mujoco", "warn", f"trained with mujoco {made_with}, {_version('mujoco')} "
+                                 "is installed (simulation results may differ slightly)", INSTALL_FIX))
         else:
             out.append(Check(name, "warn", f"{kind}, readable, but it has no payload checksums to verify",
                              "update the checkout (git pull): newer shipped artifacts carry checksums"))

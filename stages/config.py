@@ -126,6 +126,9 @@ def _describe(data: Any) -> str:
     return _type_name(data)
 
 
+#: libyaml's safe loader where PyYAML has it (50x faster on a large file), else the Python one
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 #: characters no config or scenario key has; a top-level key with one means the file is something else
 #: (a line of /etc/passwd parses as a YAML key) and is not quoted back
 _NOT_IN_KEYS = frozenset(":$=\t\r\n\\")
@@ -149,7 +152,7 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
     except OSError as exc:
         raise UsageError(f"{what} {p} cannot be read: {exc.strerror or exc}") from exc
     try:
-        data = json.loads(text) if is_json else yaml.safe_load(text)
+        data = json.loads(text) if is_json else yaml.load(text, Loader=_SAFE_LOADER)
     except json.JSONDecodeError as exc:
         raise UsageError(f"{what} {p} is not valid JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}") from exc
     except yaml.YAMLError as exc:
