@@ -629,8 +629,10 @@ def test_help_lists_exit_130(run_cli):
 
 def test_ctrl_c_prints_interrupted_and_exits_130(tmp_path):
     out = tmp_path / "d.h5"
+    # (a shell's background jobs inherit SIGINT ignored, and Python then never raises KeyboardInterrupt)
     p = subprocess.Popen([sys.executable, "-m", "gmmloco_cli", "gen-dataset", "--out", str(out), "-n", "50", *QUICK],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ})
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ},
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for _ in range(50):  # "gen-dataset: 50 trajectories ..." once it is under way
         line = p.stderr.readline()
         if line.startswith("gen-dataset: ") or not line:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -37,6 +38,7 @@ _WORKER: Worker | None = None
 
 def _init_worker(cfg: dict[str, Any]) -> None:
     global _WORKER
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent stops us
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER = Worker(cfg)
 
@@ -122,9 +124,20 @@ def simulate(
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
+        except BaseException:  # Ctrl-C or an error: stop now instead of finishing the running trajectories
+            _stop(pool)
+            raise
         finally:
             for fut in pending:
                 fut.cancel()
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Drop the queued trajectories and end the running ones (the saved parts are what an interrupted
+    run keeps; ``--resume`` simulates the rest)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):  # no public API ends running tasks
+        proc.terminate()
 
 
 def _simulate_ray(cfg: dict[str, Any], indices: list[int], address: str) -> Iterator[TrajectoryResult]:
