@@ -9,7 +9,11 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import signal
+import socket
 import sys
+import threading
+import time
 import traceback
 
 import typer
@@ -81,6 +85,40 @@ def _error(message: str) -> None:
     err_console.print(Text.assemble(("error:", "bold red"), " ", str(message)), highlight=False)
 
 
+#: seconds a Ctrl-C may take to stop the command before the watcher ends the process (see below)
+INTERRUPT_GRACE_S = 10.0
+_WAKEUP: tuple[socket.socket, socket.socket] | None = None  # kept alive: the C signal handler writes to it
+
+
+def _watch_interrupts() -> None:
+    """Make Ctrl-C work while the main thread is inside a long native call (an XLA compile, a jitted
+    planner run): Python only raises KeyboardInterrupt when that call returns, minutes later. A daemon
+    thread sees the signal at once (``signal.set_wakeup_fd``) and, if the command has not stopped
+    ``INTERRUPT_GRACE_S`` later, prints ``interrupted`` and exits with 130. That is safe because outputs
+    are written atomically (at most a ``.NAME.tmp-*`` file is left, never a half output) and output
+    locks (flock) end with the process."""
+    global _WAKEUP
+    if _WAKEUP is not None or threading.current_thread() is not threading.main_thread():
+        return
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    try:
+        signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    except (ValueError, OSError):  # not the main thread of the main interpreter
+        return
+    _WAKEUP = (reader, writer)
+
+    def watch() -> None:
+        while True:
+            if signal.SIGINT in reader.recv(64):
+                time.sleep(INTERRUPT_GRACE_S)
+                _error("interrupted (while inside a long computation; no output was half-written)")
+                sys.stderr.flush()
+                os._exit(130)
+
+    threading.Thread(target=watch, name="gmmloco-interrupt-watch", daemon=True).start()
+
+
 def _interrupted() -> int:
     _error("interrupted (no output was half-written; gen-dataset, train-vae and train-policy continue with --resume)")
     return 130
@@ -109,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     """Console-script entry point; returns the exit code."""
     args = list(sys.argv[1:] if argv is None else argv)
     verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
+    if argv is None:  # the console script (not in-process calls such as the tests')
+        _watch_interrupts()
     try:
         with command_resources():  # output locks held by the command are released here, also on errors
             result = app(args=args, prog_name="gmmloco", standalone_mode=False)

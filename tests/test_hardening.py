@@ -645,6 +645,23 @@ def test_ctrl_c_prints_interrupted_and_exits_130(tmp_path):
     assert not out.exists()
 
 
+WATCHED = ("import signal, sys, time\nimport gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = 0.5\n"
+           "app._watch_interrupts()\n"
+           "signal.signal(signal.SIGINT, lambda *a: None)  # as if stuck in native code: no KeyboardInterrupt\n"
+           "print('ready', flush=True)\ntime.sleep(60)\n")
+
+
+def test_ctrl_c_inside_a_long_native_call_still_exits_130():
+    p = subprocess.Popen([sys.executable, "-c", WATCHED], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert p.stdout.readline().strip() == "ready"
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 130 and "error: interrupted (while inside a long computation" in err
+    assert time.monotonic() - t0 < 20
+
+
 def test_goal_inside_an_obstacle_warns(run_cli, tmp_path):
     from gmmloco_cli.plan import goal_warnings
     from stages.plan.scenario import load_scenario_file
