@@ -627,12 +627,17 @@ def test_help_lists_exit_130(run_cli):
     assert code == 0 and "130 interrupted" in out
 
 
+#: ``python -m gmmloco_cli ARGS`` with Python's SIGINT handler installed: a shell's background jobs inherit
+#: SIGINT ignored, and Python then never raises KeyboardInterrupt (no preexec_fn: forking this JAX process
+#: with one can deadlock the child)
+WITH_SIGINT = ("import runpy, signal, sys\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+               "sys.argv = ['gmmloco', *sys.argv[1:]]\nrunpy.run_module('gmmloco_cli', run_name='__main__')\n")
+
+
 def test_ctrl_c_prints_interrupted_and_exits_130(tmp_path):
     out = tmp_path / "d.h5"
-    # (a shell's background jobs inherit SIGINT ignored, and Python then never raises KeyboardInterrupt)
-    p = subprocess.Popen([sys.executable, "-m", "gmmloco_cli", "gen-dataset", "--out", str(out), "-n", "50", *QUICK],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ},
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    p = subprocess.Popen([sys.executable, "-c", WITH_SIGINT, "gen-dataset", "--out", str(out), "-n", "50", *QUICK],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ})
     for _ in range(50):  # "gen-dataset: 50 trajectories ..." once it is under way
         line = p.stderr.readline()
         if line.startswith("gen-dataset: ") or not line:
@@ -645,7 +650,8 @@ def test_ctrl_c_prints_interrupted_and_exits_130(tmp_path):
     assert not out.exists()
 
 
-WATCHED = ("import signal, sys, time\nimport gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = 0.5\n"
+WATCHED = ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+           "import gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = 0.5\n"
            "app._watch_interrupts()\n"
            "signal.signal(signal.SIGINT, lambda *a: None)  # as if stuck in native code: no KeyboardInterrupt\n"
            "print('ready', flush=True)\ntime.sleep(60)\n")
@@ -653,7 +659,7 @@ WATCHED = ("import signal, sys, time\nimport gmmloco_cli.app as app\napp.INTERRU
 
 def test_ctrl_c_inside_a_long_native_call_still_exits_130():
     p = subprocess.Popen([sys.executable, "-c", WATCHED], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                         text=True)
     assert p.stdout.readline().strip() == "ready"
     t0 = time.monotonic()
     p.send_signal(signal.SIGINT)
