@@ -181,7 +181,8 @@ def check_artifacts() -> list[Check]:
             made_with = read_manifest(path).environment.get("mujoco")
             if kind == "policy" and made_with and made_with != _version("mujoco"):
                 out.append(Check(f"{name} mujoco", "warn", f"trained with mujoco {made_with}, {_version('mujoco')} "
-                                 "is installed (simulation results may differ slightly)", INSTALL_FIX))
+                                 "is installed (simulation results may differ slightly)",
+                                 f"pip install mujoco=={made_with} mujoco-mjx=={made_with} to match it exactly"))
         else:
             out.append(Check(name, "warn", f"{kind}, readable, but it has no payload checksums to verify",
                              "update the checkout (git pull): newer shipped artifacts carry checksums"))
