@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, hold, log, progress
 from stages.shipped import DATASET, POLICY, shipped
 
 JSON_KEYS = ("runs", "successes", "success_rate", "success_ci95", "mean_goals_visited", "goals_total", "collision_rate",
@@ -76,6 +76,9 @@ def eval_cmd(
     seed_list = J.parse_seeds(seeds, num)
     out = out or Path("runs") / f"eval-{target.stem}-{mode}.h5"
     if not scenes_only:
+        from stages.artifact import output_lock
+
+        hold(output_lock(*S.outputs(out).values()))
         S.check_outputs(out, resume=resume, force=force, rollouts=rollouts)
     jobs = J.expand(target, seed_list, mode=mode, start=start, dataset=dataset or shipped(DATASET))
     first = jobs[0]

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from gmmloco_cli.common import emit, log, progress
+from gmmloco_cli.common import emit, hold, log, progress, slug
 from stages import artifact
 from stages.errors import UsageError
 from stages.execute import stage
@@ -44,7 +44,7 @@ def parse_delay(delay: str | None) -> dict:
 def default_out(name: str, mode: str, runs: Path = Path("runs")) -> Path:
     """runs/<slug of the scenario name>-<mode>-<time>.h5 (the name never leaves runs/)."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return runs / f"{stage.slug(name)}-{mode}-{stamp}.h5"
+    return runs / f"{slug(name)}-{mode}-{stamp}.h5"
 
 
 def execute(
@@ -91,6 +91,7 @@ def execute(
     out = out or default_out(sc.name, mode)
     plot = plot or out.with_suffix(".png")
     err_plot = plot.with_name(plot.stem + "-errors.png")
+    hold(artifact.output_lock(out, plot, err_plot, video))
     for p in (out, plot, err_plot, video):
         if p is not None:
             artifact.check_output(p, force)

@@ -213,3 +213,35 @@ def test_rollout_report(mpc_run):
     rep = rr.report(mpc_run[2])
     assert rep["scenario"] == "Slalom" and rep["step_contacts"] == {"total": 0}
     assert rep["collision_steps"] == int(np.sum(read_rollout(mpc_run[2])["errors"]["collisions"] > 0))
+
+
+def test_default_output_names_stay_in_runs():
+    from gmmloco_cli.execute import default_out
+
+    for name in ("/tmp/x/pwned", "../../x", "a/../../b", "Slalom", "[/red]x"):
+        p = default_out(name, "mpc")
+        assert p.parent == Path("runs") and "/" not in p.name and ".." not in p.name and p.suffix == ".h5"
+
+
+def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_path):
+    from stages.errors import UsageError
+    from stages.execute import stage
+    from stages.plan.scenario import load_scenario, parse_scenario
+
+    sc = load_scenario("slalom")
+    cfg = stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=25", "weights.goal_pos_end=123", "seed=4"])
+    ex, pl = cfg["execute"], cfg["plan"]
+    assert ex["mpc"]["replan_steps"] == 25 and pl["weights"]["goal_pos_end"] == 123.0
+    assert ex["seed"] == pl["seed"] == 4 and ex["duration_s"] == 45.0  # the scenario's mpc.duration_s
+    assert pl["horizon_s"] == 2.0 and pl["iterations"] == 70  # MPC's horizon and iterations
+    raw = {**sc.raw, "mpc": {"duration_s": 12.0, "replan_steps": 30}}
+    ex = stage.resolve_config(parse_scenario(raw, "x"), mode="mpc")["execute"]
+    assert ex["duration_s"] == 12.0 and ex["mpc"]["replan_steps"] == 30
+    f = tmp_path / "c.yaml"
+    f.write_text("mpc: {warm_start: false}\ntolerances: {obs_rect_tol: 0.3}\n")
+    cfg = stage.resolve_config(sc, mode="mpc", config_file=f)
+    assert cfg["execute"]["mpc"]["warm_start"] is False and cfg["plan"]["tolerances"]["obs_rect_tol"] == 0.3
+    with pytest.raises(UsageError, match="mpc.replan_steps"):
+        stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=0"])
+    with pytest.raises(UsageError, match="unknown config key"):
+        stage.resolve_config(sc, mode="mpc", sets=["mpc.replan=3"])

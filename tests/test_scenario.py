@@ -86,7 +86,8 @@ def test_thesis_geometry_and_overrides():
     ({"name": "x", "weights": {"goal_pos_ends": 1.0}}, "'weights.goal_pos_ends'", "goal_pos_end"),
     ({"name": "x", "tolerances": {"delta_lin": "big"}}, "'tolerances.delta_lin'", "finite number"),
     ({"name": "x", "goals": {"sample": {"end": {"x": [0, 1]}}}}, "'goals.sample.end'", "'x' and 'y'"),
-    ({"name": "x", "mpc": {"delays": [0, -1]}}, "'mpc.delays[1]'", "integer >= 0"),
+    ({"name": "x", "mpc": {"replan_steps": 0}}, "'mpc.replan_steps'", "integer >= 1"),
+    ({"name": "x", "mpc": {"delays": [0, 7]}}, "mpc", "delays"),
     ({"name": "x", "algorithm": {"sample": 3}}, "'algorithm.sample'", "components"),
 ])
 def test_validation_messages_name_the_field(doc, field, allowed):

@@ -49,8 +49,7 @@ collision:
   step_obs_rect_ells_expos: [2, 4, 6]
   step_obs_rect_ells_weights: [1.0, 1.0, 3.0]
   knee_offset: [-0.2, 0.0]
+# thesis 4.4 ran each scenario 3 times per simulated delay 0, 7 and 15 steps: gmmloco eval --mpc --delay D
 mpc:
   duration_s: 45.0
   replan_steps: 50
-  delays: [0, 7, 15]
-  repeats: 3

@@ -52,8 +52,7 @@ goal_distance:
   metric: geodesic
 collision:
   knee_offset: [-0.2, 0.0]
+# thesis 4.4 ran each scenario 3 times per simulated delay 0, 7 and 15 steps: gmmloco eval --mpc --delay D
 mpc:
   duration_s: 45.0
   replan_steps: 50
-  delays: [0, 7, 15]
-  repeats: 3

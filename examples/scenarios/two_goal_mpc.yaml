@@ -29,9 +29,7 @@ tolerances:
   obs_rect_tol: 0.2
 collision:
   knee_offset: [-0.2, 0.0]
+# thesis 4.4 ran each scenario 3 times per simulated delay 0, 7 and 15 steps: gmmloco eval --mpc --delay D
 mpc:
   duration_s: 10.0
   replan_steps: 50
-  delays: [0, 7, 15]
-  repeats: 3
-  goal_repeats: 10

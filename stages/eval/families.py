@@ -414,7 +414,7 @@ def _mpc_sections() -> dict[str, Any]:
 
     base = load_scenario(MPC_BASE).raw
     out = {k: base[k] for k in _PLANNER_SECTIONS if k in base}
-    out["mpc"] = {k: v for k, v in base.get("mpc", {}).items() if k != "goal_repeats"}
+    out["mpc"] = dict(base.get("mpc", {}))
     return out
 
 

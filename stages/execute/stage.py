@@ -35,7 +35,6 @@ Execute keys::
 from __future__ import annotations
 
 import dataclasses
-import re
 from pathlib import Path
 from typing import Any
 
@@ -62,12 +61,6 @@ DELAY_MODES = ("fixed", "auto", "realtime")
 MPC_VAE = "autoregressive-nocontact"
 #: MPC duration when neither the config nor the scenario gives one (s)
 MPC_DURATION_S = 10.0
-
-
-def slug(text: str, fallback: str = "run") -> str:
-    """A file-name-safe form of user text (a scenario name): lower-case letters, digits, '_' and '-'."""
-    s = re.sub(r"[^a-z0-9_-]+", "_", str(text).strip().lower()).strip("_-.")
-    return s[:64] or fallback
 
 
 def default_config() -> dict[str, Any]:

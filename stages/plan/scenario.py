@@ -33,7 +33,7 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
     goal_distance: {metric: geodesic}  # end-goal distance around obstacles (stages.plan.navigation)
     collision: {knee_offset: [-0.2, 0.0]}
     algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`, incl. capacity)
-    mpc: {duration_s: 45.0, replan_steps: 50, delays: [0, 7, 15]}   # for execute --mpc
+    mpc: {duration_s: 45.0, replan_steps: 50}   # execute --mpc: run length, control steps between replans
 
 A checkerboard of ``rows`` x ``cols`` cells (rows along the board's x axis) makes every second cell
 a hole, starting with the corner cell when ``phase`` is 0. Built-in scenarios live in
@@ -71,7 +71,7 @@ _BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
 _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
 _ALGORITHM = {"components", "samples", "gmmvi", "capacity"}
-_MPC = {"duration_s", "replan_steps", "delays", "repeats", "goal_repeats"}
+_MPC = {"duration_s", "replan_steps"}  # both read by stages.execute.stage.resolve_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -317,9 +317,6 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
         ctx.number(m["duration_s"], "mpc.duration_s", positive=True)
     if "replan_steps" in m:
         ctx.integer(m["replan_steps"], "mpc.replan_steps")
-    if "delays" in m:
-        for i, v in enumerate(_as_list(ctx, m["delays"], "mpc.delays")):
-            ctx.integer(v, f"mpc.delays[{i}]", minimum=0)
     kw["mpc"] = m
     return Scenario(**kw)
 
