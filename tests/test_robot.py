@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from stages.errors import ModelNotFoundError
-from stages.robot import constants as C
-from stages.robot import kinematics, model, rotations
+from stages.robot import constants, kinematics, model, rotations
 
 
 @pytest.fixture(scope="module")
@@ -18,33 +17,33 @@ def mj():
 def test_constants_match_model(mj):
     m, _ = mj
     names = [m.joint(i).name for i in range(1, m.njnt)]
-    assert tuple(names) == C.JOINT_NAMES
-    np.testing.assert_allclose([m.jnt_range[i] for i in range(1, m.njnt)], np.stack([C.JOINT_LOWER, C.JOINT_UPPER], 1))
+    assert tuple(names) == constants.JOINT_NAMES
+    np.testing.assert_allclose([m.jnt_range[i] for i in range(1, m.njnt)], np.stack([constants.JOINT_LOWER, constants.JOINT_UPPER], 1))
     act_joints = [m.joint(m.actuator_trnid[a, 0]).name for a in range(m.nu)]
-    assert [C.JOINT_NAMES.index(n) for n in act_joints] == list(C.ACTUATOR_TO_JOINT)
-    np.testing.assert_allclose(m.actuator_ctrlrange[:, 1], C.TORQUE_LIMITS[C.ACTUATOR_TO_JOINT])
-    assert m.body_mass.sum() == pytest.approx(C.TOTAL_MASS, abs=1e-3)
-    for f in C.FOOT_GEOMS:
-        assert m.geom(f).size[0] == pytest.approx(C.FOOT_RADIUS)
-    np.testing.assert_array_equal(C.JOINT_TO_ACTUATOR[C.ACTUATOR_TO_JOINT], np.arange(12))
+    assert [constants.JOINT_NAMES.index(n) for n in act_joints] == list(constants.ACTUATOR_TO_JOINT)
+    np.testing.assert_allclose(m.actuator_ctrlrange[:, 1], constants.TORQUE_LIMITS[constants.ACTUATOR_TO_JOINT])
+    assert m.body_mass.sum() == pytest.approx(constants.TOTAL_MASS, abs=1e-3)
+    for f in constants.FOOT_GEOMS:
+        assert m.geom(f).size[0] == pytest.approx(constants.FOOT_RADIUS)
+    np.testing.assert_array_equal(constants.JOINT_TO_ACTUATOR[constants.ACTUATOR_TO_JOINT], np.arange(12))
 
 
 def test_mjx_model_loads():
     m = model.load_mj_model("scene_mjx")
-    assert m.nq == C.NQ and m.nu == 12
+    assert m.nq == constants.NQ and m.nu == 12
 
 
 def test_fk_matches_mujoco(mj):
     m, d = mj
     rng = np.random.default_rng(0)
     for _ in range(20):
-        q = rng.uniform(C.JOINT_LOWER, C.JOINT_UPPER)
+        q = rng.uniform(constants.JOINT_LOWER, constants.JOINT_UPPER)
         pos = rng.normal(size=3)
         quat = rng.normal(size=4)
         quat /= np.linalg.norm(quat)
         d.qpos[:] = np.concatenate([pos, quat, q])
         mujoco.mj_kinematics(m, d)
-        ref = np.stack([d.geom_xpos[m.geom(f).id] for f in C.FOOT_GEOMS])
+        ref = np.stack([d.geom_xpos[m.geom(f).id] for f in constants.FOOT_GEOMS])
         np.testing.assert_allclose(kinematics.feet_world(pos, quat, q), ref, atol=1e-9)
         np.testing.assert_allclose(kinematics.feet_world_from_qpos(d.qpos.copy()), ref, atol=1e-9)
 
@@ -54,7 +53,7 @@ def test_fk_jax_matches_numpy():
     import jax.numpy as jnp
 
     rng = np.random.default_rng(1)
-    q = rng.uniform(C.JOINT_LOWER, C.JOINT_UPPER, size=(5, 12))
+    q = rng.uniform(constants.JOINT_LOWER, constants.JOINT_UPPER, size=(5, 12))
     pos = rng.normal(size=(5, 3))
     quat = rotations.rpy_to_quat(rng.uniform(-0.5, 0.5, size=(5, 3)))
     ref = kinematics.feet_world(pos, quat, q)

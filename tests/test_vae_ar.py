@@ -8,9 +8,7 @@ import pytest
 from stages import artifact
 from stages.errors import ArtifactError
 from stages.robot.representation import CONTACT, rel_to_abs
-from stages.vae import ar_model as M
-from stages.vae import ar_train as T
-from stages.vae import load_latent_model, store
+from stages.vae import ar_model, ar_train, load_latent_model, store
 from stages.vae.ar_latent import ArLatentModel
 from stages.vae.data import load_split
 from stages.vae.evaluation import local_abs, start_at
@@ -19,7 +17,7 @@ TINY = {"encoder_hidden": [32, 16], "decoder_hidden": [16, 32, 32]}
 
 
 def tiny_cfg(**train):
-    cfg = T.default_config()
+    cfg = ar_train.default_config()
     cfg["model"].update(TINY)
     cfg["train"].update({"epochs": 3, "batch_size": 64, "rollouts": 3, "lr_start": 3e-3, "lr_end": 1e-3,
                          "schedule": [1.0, 0.0, 0.0], **train})
@@ -31,8 +29,8 @@ def _dense_sizes(tree):
 
 
 def test_thesis_architecture_parameter_count():
-    cfg = M.default_model_config()
-    params = jax.eval_shape(lambda k: M.init_params(cfg, k), jax.random.PRNGKey(0))  # shapes only
+    cfg = ar_model.default_model_config()
+    params = jax.eval_shape(lambda k: ar_model.init_params(cfg, k), jax.random.PRNGKey(0))  # shapes only
     enc, dec = _dense_sizes(params["encoder"]), _dense_sizes(params["decoder"])
     # encoder: [ctx 2 x 35, o 20 x 22] -> 1024-256-128-64 -> 2 x 16
     assert [enc[f"Dense_{i}"] for i in range(5)] == [(510, 1024), (1024, 256), (256, 128), (128, 64), (64, 32)]
@@ -43,7 +41,7 @@ def test_thesis_architecture_parameter_count():
     n = sum(int(np.prod(x.shape)) for x in jax.tree.leaves(params))
     sizes = list(enc.values()) + list(dec.values())
     assert n == sum(a * b + b for a, b in sizes)
-    nc = jax.eval_shape(lambda k: M.init_params({**cfg, "contact_in_context": False}, k), jax.random.PRNGKey(0))
+    nc = jax.eval_shape(lambda k: ar_model.init_params({**cfg, "contact_in_context": False}, k), jax.random.PRNGKey(0))
     assert nc["decoder"]["Dense_0"]["kernel"].shape == (62 + 16, 64)
 
 
@@ -52,14 +50,14 @@ def tiny(synthetic_dataset):
     data = load_split(synthetic_dataset, "train")
     cfg = tiny_cfg()
     states = []
-    res = T.train(cfg, data, checkpoint=states.append)
+    res = ar_train.train(cfg, data, checkpoint=states.append)
     return cfg, data, res, states
 
 
 def test_schedule_and_slices():
-    cfg = T.default_config()
-    assert T.slice_length(cfg) == 162
-    assert [T.p_autoreg(cfg, e) for e in (0, 59, 60, 100, 159, 160, 399)] == pytest.approx([0, 0, 0, 0.4, 0.99, 1, 1])
+    cfg = ar_train.default_config()
+    assert ar_train.slice_length(cfg) == 162
+    assert [ar_train.p_autoreg(cfg, e) for e in (0, 59, 60, 100, 159, 160, 399)] == pytest.approx([0, 0, 0, 0.4, 0.99, 1, 1])
 
 
 def test_output_is_a_delta_to_the_last_context_step(tiny):
@@ -70,7 +68,7 @@ def test_output_is_a_delta_to_the_last_context_step(tiny):
     out[last] = jax.tree.map(jnp.zeros_like, out[last])
     zeroed = {**params, "decoder": out}
     ctx = jnp.asarray(data.ctx[0, 10:12])
-    rel, logits, nxt = M.decode_step(zeroed, cfg["model"], res.norm, ctx, jnp.ones(16))
+    rel, logits, nxt = ar_model.decode_step(zeroed, cfg["model"], res.norm, ctx, jnp.ones(16))
     np.testing.assert_allclose(np.asarray(rel[:, :18]), np.tile(np.asarray(ctx[-1, :18]), (20, 1)), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(np.asarray(rel[:, 18:]), 0.5)
     assert nxt.shape == (2, 35)
@@ -79,14 +77,14 @@ def test_output_is_a_delta_to_the_last_context_step(tiny):
 def test_no_contact_variant_ignores_context_contact(tiny):
     cfg, data, res, _ = tiny
     mcfg = {**cfg["model"], "contact_in_context": False}
-    params = M.init_params(mcfg, jax.random.PRNGKey(3))
+    params = ar_model.init_params(mcfg, jax.random.PRNGKey(3))
     ctx = jnp.asarray(data.ctx[0, 10:12])
     flipped = ctx.at[:, CONTACT].set(1.0 - ctx[:, CONTACT])
-    a = M.decode_step(params, mcfg, res.norm, ctx, jnp.ones(16))[0]
-    b = M.decode_step(params, mcfg, res.norm, flipped, jnp.ones(16))[0]
+    a = ar_model.decode_step(params, mcfg, res.norm, ctx, jnp.ones(16))[0]
+    b = ar_model.decode_step(params, mcfg, res.norm, flipped, jnp.ones(16))[0]
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    c = M.decode_step(res.params, cfg["model"], res.norm, flipped, jnp.ones(16))[0]
-    assert not np.allclose(np.asarray(c), np.asarray(M.decode_step(res.params, cfg["model"], res.norm, ctx, jnp.ones(16))[0]))
+    c = ar_model.decode_step(res.params, cfg["model"], res.norm, flipped, jnp.ones(16))[0]
+    assert not np.allclose(np.asarray(c), np.asarray(ar_model.decode_step(res.params, cfg["model"], res.norm, ctx, jnp.ones(16))[0]))
 
 
 def test_tiny_training_loss_falls(tiny):
@@ -99,10 +97,10 @@ def test_tiny_training_loss_falls(tiny):
 
 def test_resume_reproduces_uninterrupted_run(tiny, synthetic_dataset):
     cfg, data, res, _ = tiny
-    part = T.train({**cfg, "train": {**cfg["train"], "epochs": 3}}, data, time_budget_s=1e-9,
+    part = ar_train.train({**cfg, "train": {**cfg["train"], "epochs": 3}}, data, time_budget_s=1e-9,
                    checkpoint=(saved := []).append)
-    assert not part.done and part.epochs_done == 1
-    rest = T.train(cfg, data, resume=saved[-1])
+    assert not part.done and part.step == 1
+    rest = ar_train.train(cfg, data, resume=saved[-1])
     for a, b in zip(jax.tree.leaves(rest.params), jax.tree.leaves(res.params), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert rest.curves["total"] == res.curves["total"]

@@ -7,17 +7,15 @@ import pytest
 
 from stages import artifact
 from stages.robot.representation import rel_to_abs
-from stages.vae import load_latent_model, store
-from stages.vae import spline_model as SM
-from stages.vae import spline_train as T
+from stages.vae import load_latent_model, spline_model, spline_train, store
 from stages.vae.data import load_split
 from stages.vae.evaluation import local_abs, start_at
 from stages.vae.spline_latent import SplineLatentModel
 
 
 def test_thesis_architecture():
-    cfg = SM.default_model_config()
-    p = jax.eval_shape(lambda k: SM.init_params(cfg, k), jax.random.PRNGKey(0))
+    cfg = spline_model.default_model_config()
+    p = jax.eval_shape(lambda k: spline_model.init_params(cfg, k), jax.random.PRNGKey(0))
     enc = [p["encoder"][f"Dense_{i}"]["kernel"].shape for i in range(5)]
     assert enc == [(550, 256), (256, 256), (256, 64), (64, 32), (32, 20)]
     for name, out in (("decoder", 450), ("contact_decoder", 100)):
@@ -28,12 +26,12 @@ def test_thesis_architecture():
 @pytest.fixture(scope="module")
 def tiny(synthetic_dataset):
     data = load_split(synthetic_dataset, "train")
-    cfg = T.default_config()
+    cfg = spline_train.default_config()
     cfg["model"].update(encoder_hidden=[64, 64, 32, 16], decoder_hidden=[16, 32, 64, 64])
     cfg["train"].update(iterations=150, chunk=50, lr=2e-3)
-    res = T.train(cfg, data)
-    lat = T.encode_dataset(res.params, cfg, res.norm, data)
-    stats = T.latent_statistics(lat, cfg["model"]["r_min"])
+    res = spline_train.train(cfg, data)
+    lat = spline_train.encode_dataset(res.params, cfg, res.norm, data)
+    stats = spline_train.latent_statistics(lat, cfg["model"]["r_min"])
     model = SplineLatentModel(jax.tree.map(jnp.asarray, res.params), res.norm, cfg["model"], stats)
     return cfg, data, res, stats, model
 

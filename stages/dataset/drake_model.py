@@ -22,9 +22,10 @@ import os
 import tempfile
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.model import load_mj_model
 from stages.robot.rotations import quat_to_matrix
 
@@ -52,8 +53,6 @@ def _origin(pos, quat) -> str:
 
 def go2_urdf_text() -> str:
     """The URDF text (a function of the installed menagerie model only)."""
-    import mujoco
-
     m = load_mj_model("go2")
     name = lambda obj, i: mujoco.mj_id2name(m, obj, i)  # noqa: E731
     OBJ = mujoco.mjtObj
@@ -108,7 +107,7 @@ def go2_urdf_text() -> str:
         parent = name(OBJ.mjOBJ_BODY, m.body_parentid[b])
         dof = m.jnt_dofadr[j]
         lo, hi = m.jnt_range[j]
-        vel = C.VELOCITY_LIMITS[C.JOINT_NAMES.index(jname)]
+        vel = constants.VELOCITY_LIMITS[constants.JOINT_NAMES.index(jname)]
         joints.append(
             f'  <joint name="{jname}" type="revolute">\n'
             f'    <parent link="{parent}"/>\n    <child link="{bname}"/>\n'

@@ -14,9 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.model import load_mj_model
 
 
@@ -55,15 +56,13 @@ class RobotDynamics:
     """MuJoCo-backed rigid-body terms for the Go2 (one instance per worker; not thread-safe)."""
 
     def __init__(self) -> None:
-        import mujoco
-
         self._mj = mujoco
         self.model = load_mj_model("go2")
         self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
         self.data = mujoco.MjData(self.model)
-        self.foot_geoms = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS]
-        self.calf_bodies = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in C.CALF_BODIES]
-        self.base_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, C.BASE_BODY)
+        self.foot_geoms = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in constants.FOOT_GEOMS]
+        self.calf_bodies = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in constants.CALF_BODIES]
+        self.base_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, constants.BASE_BODY)
         self.mass = float(self.model.body_subtreemass[self.base_body])
         self._M = np.zeros((self.model.nv, self.model.nv))
         self._jac = np.zeros((3, self.model.nv))
@@ -75,7 +74,7 @@ class RobotDynamics:
         """COM offset in the base frame [3] (m) and composite inertia about the COM in the base frame
         [3, 3] (kg m^2), at the default standing pose."""
         mj, m, d = self._mj, self.model, self.data
-        d.qpos[:] = C.STANDING_QPOS
+        d.qpos[:] = constants.STANDING_QPOS
         d.qpos[2] = 0.0
         d.qvel[:] = 0.0
         mj.mj_kinematics(m, d)
@@ -127,7 +126,7 @@ class RobotDynamics:
         mj.mj_comPos(m, d)
         out = np.zeros((4, 3))
         for i, (g, b) in enumerate(zip(self.foot_geoms, self.calf_bodies, strict=True)):
-            point = d.geom_xpos[g] - np.array([0.0, 0.0, C.FOOT_RADIUS])
+            point = d.geom_xpos[g] - np.array([0.0, 0.0, constants.FOOT_RADIUS])
             mj.mj_jac(m, d, self._jac, None, point, b)
             out[i] = self._jac @ qvel
         return out

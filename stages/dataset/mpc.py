@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import osqp
 import scipy.sparse as sp
 
 from stages.robot.rotations import rot_z
@@ -76,8 +77,6 @@ class SrbdMpc:
     _solver: object = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        import osqp
-
         N, dt = self.params.horizon, self.params.dt
         self.nz = N * (NX + NU)
         rows, cols, self._const_vals = [], [], []

@@ -29,7 +29,7 @@ from stages.dataset.controller import LocomotionController
 from stages.dataset.defaults import command_params, controller_params
 from stages.dataset.dynamics import RobotDynamics
 from stages.dataset.sim import Simulator, make_simulator
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.kinematics import feet_world_from_qpos
 from stages.robot.rotations import quat_to_rpy, rpy_to_quat
 
@@ -62,9 +62,9 @@ class Worker:
 def initial_qpos(height: float, yaw: float) -> np.ndarray:
     """Default joint pose with the feet on the ground, base yawed by ``yaw``; ``height`` is unused by the
     pose itself (the controller raises the base to the commanded height)."""
-    q = C.STANDING_QPOS.copy()
+    q = constants.STANDING_QPOS.copy()
     q[3:7] = rpy_to_quat(np.array([0.0, 0.0, yaw]))
-    q[2] += C.FOOT_RADIUS - feet_world_from_qpos(q)[:, 2].min()
+    q[2] += constants.FOOT_RADIUS - feet_world_from_qpos(q)[:, 2].min()
     return q
 
 
@@ -108,7 +108,7 @@ def simulate_trajectory(
         return command_at(cmds, t - warmup, cp.rate)
 
     q0 = initial_qpos(first[3], yaw0)
-    sim.reset(q0, np.zeros(C.NV))
+    sim.reset(q0, np.zeros(constants.NV))
     ctl.reset(0.0)
     n_warm = int(round(warmup / control_dt))
     n_rec = int(round(duration * fps))

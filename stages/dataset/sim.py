@@ -16,9 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
+import mujoco
 import numpy as np
 
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.model import load_mj_model
 
 BACKENDS = ("drake", "mujoco")
@@ -51,17 +52,14 @@ class MujocoSim:
     """CPU MuJoCo simulation of menagerie ``scene.xml``."""
 
     def __init__(self, time_step: float = 0.001):
-        import mujoco
-
-        self._mj = mujoco
         self.model = load_mj_model("scene")
         self.model.opt.timestep = time_step
         self.time_step = time_step
         self.data = mujoco.MjData(self.model)
         name = lambda kind, n: mujoco.mj_name2id(self.model, kind, n)  # noqa: E731
         self.floor = name(mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        self.foot_geoms = np.array([name(mujoco.mjtObj.mjOBJ_GEOM, g) for g in C.FOOT_GEOMS])
-        self.qpos_adr = np.array([self.model.jnt_qposadr[name(mujoco.mjtObj.mjOBJ_JOINT, j)] for j in C.JOINT_NAMES])
+        self.foot_geoms = np.array([name(mujoco.mjtObj.mjOBJ_GEOM, g) for g in constants.FOOT_GEOMS])
+        self.qpos_adr = np.array([self.model.jnt_qposadr[name(mujoco.mjtObj.mjOBJ_JOINT, j)] for j in constants.JOINT_NAMES])
         assert np.all(self.qpos_adr == np.arange(7, 19)), "unexpected joint layout of scene.xml"
         # ctrl[a] drives the joint of actuator a
         act_joint = [self.model.actuator_trnid[a, 0] for a in range(self.model.nu)]
@@ -72,15 +70,15 @@ class MujocoSim:
         self._force = np.zeros(6)
 
     def reset(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        self._mj.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
-        self._mj.mj_forward(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
 
     def step(self, tau: np.ndarray, duration: float) -> None:
         self.data.ctrl[:] = np.asarray(tau)[self.act_to_joint]
         for _ in range(max(1, int(round(duration / self.time_step)))):
-            self._mj.mj_step(self.model, self.data)
+            mujoco.mj_step(self.model, self.data)
 
     def state(self) -> SimState:
         return SimState(float(self.data.time), self.data.qpos.copy(), self.data.qvel.copy())
@@ -96,7 +94,7 @@ class MujocoSim:
             other = g2 if g1 == self.floor else g1
             hit = np.nonzero(self.foot_geoms == other)[0]
             if hit.size:
-                self._mj.mj_contactForce(self.model, d, i, self._force)
+                mujoco.mj_contactForce(self.model, d, i, self._force)
                 out[hit[0]] += self._force[0]
         return out
 

@@ -23,7 +23,8 @@ import logging
 import numpy as np
 
 from stages.dataset.drake_model import FRICTION, go2_urdf_path
-from stages.robot import constants as C
+from stages.dataset.sim import SimState
+from stages.robot import constants
 from stages.robot.rotations import quat_to_matrix
 
 PENETRATION_ALLOWANCE = 1e-3
@@ -72,20 +73,20 @@ class DrakeSim:
             drake_log.setLevel(level)
         self.context = self.simulator.get_mutable_context()
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
-        self.base = plant.GetBodyByName(C.BASE_BODY)
+        self.base = plant.GetBodyByName(constants.BASE_BODY)
         inspector = scene_graph.model_inspector()
         self.foot_ids = []
-        for leg, calf in zip(C.FOOT_GEOMS, C.CALF_BODIES, strict=True):
+        for leg, calf in zip(constants.FOOT_GEOMS, constants.CALF_BODIES, strict=True):
             ids = [g for g in plant.GetCollisionGeometriesForBody(plant.GetBodyByName(calf))
                    if inspector.GetName(g).split("::")[-1] == leg]
             if len(ids) != 1:
                 raise RuntimeError(f"Drake model: foot geometry {leg} not found on {calf}")
             self.foot_ids.append(ids[0])
         self._foot_index = {g: i for i, g in enumerate(self.foot_ids)}
-        self.q_idx = np.array([plant.GetJointByName(j).position_start() for j in C.JOINT_NAMES])
-        self.v_idx = np.array([plant.GetJointByName(j).velocity_start() for j in C.JOINT_NAMES])
+        self.q_idx = np.array([plant.GetJointByName(j).position_start() for j in constants.JOINT_NAMES])
+        self.v_idx = np.array([plant.GetJointByName(j).velocity_start() for j in constants.JOINT_NAMES])
         act_joints = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices(robot)]
-        self.act_to_joint = np.array([C.JOINT_NAMES.index(n) for n in act_joints])
+        self.act_to_joint = np.array([constants.JOINT_NAMES.index(n) for n in act_joints])
         self._actuation = plant.get_actuation_input_port()
         self._contacts = plant.get_contact_results_output_port()
         self.simulator.Initialize()
@@ -112,8 +113,6 @@ class DrakeSim:
         self.simulator.AdvanceTo(self.context.get_time() + duration)
 
     def state(self):
-        from stages.dataset.sim import SimState
-
         q = self.plant.GetPositions(self.plant_context)
         v = self.plant.GetVelocities(self.plant_context)
         quat = q[0:4] / np.linalg.norm(q[0:4])

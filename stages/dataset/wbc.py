@@ -27,10 +27,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import osqp
 import scipy.sparse as sp
 
 from stages.dataset.dynamics import RobotTerms
-from stages.robot import constants as C
+from stages.robot import constants
 
 NF = 12
 
@@ -56,9 +57,7 @@ class WbcResult:
 
 
 class WholeBodyController:
-    def __init__(self, params: WbcParams, torque_limits: np.ndarray = C.TORQUE_LIMITS):
-        import osqp
-
+    def __init__(self, params: WbcParams, torque_limits: np.ndarray = constants.TORQUE_LIMITS):
         self.p = params
         self.tau_max = np.asarray(torque_limits, float)
         mu = params.mu

@@ -13,8 +13,13 @@ once (measured: with an anonymous axis name every evaluation recompiled).
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from collections.abc import Sequence
 from typing import Any
+
+import jax
+import jax.numpy as jnp
 
 #: brax.training.agents.ppo.train._PMAP_AXIS_NAME; replicated arrays carry it in their sharding, and a
 #: different name would make every jitted brax function recompile on its second call.
@@ -23,9 +28,6 @@ BRAX_PMAP_AXIS = "i"
 
 def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
     """Replicate the pytree ``x`` onto ``devices``: every leaf gets a leading axis of len(devices)."""
-    import jax
-    import jax.numpy as jnp
-
     devices = list(devices)
     # strong types, as brax's _strip_weak_type gives later states (a weak leaf means one more compile)
     x = jax.tree.map(lambda leaf: jnp.asarray(leaf).astype(jnp.asarray(leaf).dtype), x)
@@ -34,8 +36,6 @@ def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
 
 def install() -> bool:
     """Provide ``jax.device_put_replicated`` if this JAX lacks it. Returns True if the shim was installed."""
-    import jax
-
     if hasattr(jax, "device_put_replicated") and not getattr(jax.device_put_replicated, "_gmmloco_shim", False):
         return False
     device_put_replicated._gmmloco_shim = True  # type: ignore[attr-defined]
@@ -49,9 +49,6 @@ def import_mjx() -> Any:
     mujoco-mjx 3.17 prints "Failed to import warp: ..." to *stdout* when the optional warp backend is
     absent, which would break ``--json`` output; brax imports mjx too, so call this before importing brax.
     """
-    import contextlib
-    import sys
-
     with contextlib.redirect_stdout(sys.stderr):
         from mujoco import mjx
     return mjx

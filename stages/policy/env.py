@@ -26,23 +26,22 @@ import numpy as np
 
 from stages.policy.compat import import_mjx
 
-import_mjx()  # before brax, which imports mjx  # noqa: E402
+mjx = import_mjx()  # before brax, which imports mjx  # noqa: E402
 from brax.envs.base import Env, State  # noqa: E402
 
-from stages.policy import rewards as R  # noqa: E402
+from stages.policy import rewards  # noqa: E402
 from stages.policy.model import body_id, training_model  # noqa: E402
 from stages.policy.obs import policy_obs, policy_obs_dim, privileged_extra, privileged_obs_dim, robot_state  # noqa: E402
 from stages.policy.randomize import joint_offset  # noqa: E402
 from stages.policy.reference import Reference, step_at, window  # noqa: E402
-from stages.robot import constants as C  # noqa: E402
-from stages.robot.rotations import quat_mul  # noqa: E402
+from stages.robot import constants  # noqa: E402
+from stages.robot.kinematics import feet_world_from_qpos  # noqa: E402
+from stages.robot.rotations import quat_mul, quat_to_matrix  # noqa: E402
 
 ERROR_METRICS = ("base_xy", "base_z", "base_angle", "feet", "contact_match")
 
 
 def put_model(mj_model: Any) -> Any:
-    from mujoco import mjx
-
     try:
         return mjx.put_model(mj_model, impl="jax")
     except TypeError:  # older mjx without impl
@@ -50,8 +49,6 @@ def put_model(mj_model: Any) -> Any:
 
 
 def make_data(mj_model: Any) -> Any:
-    from mujoco import mjx
-
     try:
         return mjx.make_data(mj_model, impl="jax")
     except TypeError:
@@ -60,7 +57,7 @@ def make_data(mj_model: Any) -> Any:
 
 def metric_names(config: dict[str, Any]) -> list[str]:
     w = config["rewards"]["weights"]
-    return [f"reward/{k}" for k in R.TERMS if w.get(k, 0.0) != 0.0] + [f"err/{k}_per_step" for k in ERROR_METRICS]
+    return [f"reward/{k}" for k in rewards.TERMS if w.get(k, 0.0) != 0.0] + [f"err/{k}_per_step" for k in ERROR_METRICS]
 
 
 def _yaw_quat(yaw: Any) -> Any:
@@ -81,7 +78,7 @@ class TrackingEnv(Env):
         self._bank = jax.tree.map(jnp.asarray, bank)
         self._dt = float(self._env["ctrl_dt"])
         self._n_sub = int(round(self._env["ctrl_dt"] / self._env["sim_dt"]))
-        self._base = body_id(self._mj_model, C.BASE_BODY)
+        self._base = body_id(self._mj_model, constants.BASE_BODY)
         self._L = int(self._env["lookahead"])
         self._metric_names = metric_names(config)
 
@@ -93,7 +90,7 @@ class TrackingEnv(Env):
 
     @property
     def action_size(self) -> int:
-        return C.NUM_JOINTS
+        return constants.NUM_JOINTS
 
     @property
     def backend(self) -> str:
@@ -143,9 +140,7 @@ class TrackingEnv(Env):
             angvel = angvel + jax.random.uniform(k_av, (3,), minval=-n["angvel"], maxval=n["angvel"])
         qpos = jnp.concatenate([pos, quat, r.joint_pos])
         qvel = jnp.concatenate([linvel, angvel, r.joint_vel])
-        data = self._data0.replace(qpos=qpos, qvel=qvel, ctrl=r.joint_pos[jnp.asarray(C.ACTUATOR_TO_JOINT)])
-        from stages.robot.kinematics import feet_world_from_qpos
-
+        data = self._data0.replace(qpos=qpos, qvel=qvel, ctrl=r.joint_pos[jnp.asarray(constants.ACTUATOR_TO_JOINT)])
         feet = feet_world_from_qpos(qpos)
         lin_body = _body_linvel(quat, linvel)
         robot = robot_state(qpos, qvel, jnp.zeros(12), feet, lin_body, dt=self._dt, contact_height=env["contact_height"])
@@ -201,8 +196,6 @@ class TrackingEnv(Env):
         return jnp.concatenate([info["push_dir"] * mag, jnp.zeros(1)])
 
     def _physics(self, data: Any, ctrl: Any, force: Any) -> Any:
-        from mujoco import mjx
-
         data = data.replace(ctrl=ctrl, xfrc_applied=data.xfrc_applied.at[self._base, :3].set(force))
 
         def body(d: Any, _: Any) -> tuple[Any, None]:
@@ -217,9 +210,9 @@ class TrackingEnv(Env):
         action = jnp.clip(action, -1.0, 1.0)
         delayed = jax.random.uniform(k_delay) < env["action_delay_prob"]
         applied = jnp.where(delayed, info["last_action"], action)
-        target = jnp.asarray(C.DEFAULT_JOINT_POS) + env["action_scale"] * applied
+        target = jnp.asarray(constants.DEFAULT_JOINT_POS) + env["action_scale"] * applied
         force = self._push_force(info)
-        data = self._physics(state.pipeline_state, target[jnp.asarray(C.ACTUATOR_TO_JOINT)], force)
+        data = self._physics(state.pipeline_state, target[jnp.asarray(constants.ACTUATOR_TO_JOINT)], force)
 
         torque = data.qfrc_actuator[6:]
         robot = robot_state(data.qpos, data.qvel, torque, info["prev_feet"], info["prev_linvel_body"], dt=self._dt,
@@ -242,10 +235,10 @@ class TrackingEnv(Env):
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
         fail = (robot.base_pos[2] < env["termination_height"]) | (robot.rotation[2, 2] < 0.0) | ~finite
         failf = fail.astype(jnp.float32)
-        x = R.RewardInputs(robot=robot, ref=ref, action=action, last_action=info["last_action"],
+        x = rewards.RewardInputs(robot=robot, ref=ref, action=action, last_action=info["last_action"],
                            prev_torque=info["prev_torque"], joint_acc=joint_acc, fail=failf)
-        total, terms = R.compute(x, self._rew)
-        errors = R.tracking_errors(robot, ref)
+        total, terms = rewards.compute(x, self._rew)
+        errors = rewards.tracking_errors(robot, ref)
 
         push_t = info["push_t"] + 1
         end_push = push_t >= info["push_wait"] + info["push_len"]
@@ -275,6 +268,4 @@ class TrackingEnv(Env):
 
 
 def _body_linvel(quat: Any, linvel_world: Any) -> Any:
-    from stages.robot.rotations import quat_to_matrix
-
     return quat_to_matrix(quat).T @ linvel_world

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from stages.errors import UsageError
 from stages.policy.reference import Reference
 from stages.policy.runner import Runner
 
@@ -21,8 +22,6 @@ def run(policy: Any, references: Sequence[tuple[str, Reference]], *, model: str 
         seed: int = 0, progress: Callable[[str, dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Track each (name, reference); returns summary metrics and per-episode rows."""
     if not references:
-        from stages.errors import UsageError
-
         raise UsageError("no references to evaluate on")
     runner = Runner(policy, model=model, pushes=pushes, seed=seed)
     keys = ("base_xy", "base_angle", "feet", "contact_match", "base_z")

@@ -13,15 +13,13 @@ closes the PD loop itself at every physics step) or ``scene_mjx`` (the training 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+import mujoco
 import numpy as np
 
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.model import load_mj_spec
-
-if TYPE_CHECKING:  # pragma: no cover
-    import mujoco
 
 FLOOR = "floor"
 #: contype/conaffinity bits: the floor collides with everything, robot geoms only with the floor.
@@ -37,8 +35,6 @@ def _set_floor_only(spec: Any) -> None:
 
 
 def _set_hinge_frictionloss(spec: Any, value: float) -> None:
-    import mujoco
-
     for j in spec.joints:
         if j.type == mujoco.mjtJoint.mjJNT_HINGE:
             j.frictionloss = value
@@ -54,14 +50,14 @@ def training_model(env_cfg: dict[str, Any], entry: str = "scene_mjx") -> mujoco.
     m.opt.timestep = float(env_cfg["sim_dt"])
     kp, kd = float(env_cfg["kp"]), float(env_cfg["kd"])
     for a in range(m.nu):
-        j = int(C.ACTUATOR_TO_JOINT[a])
+        j = int(constants.ACTUATOR_TO_JOINT[a])
         m.actuator_gainprm[a, :] = 0.0
         m.actuator_gainprm[a, 0] = kp
         m.actuator_biasprm[a, :] = 0.0
         m.actuator_biasprm[a, 1] = -kp
         m.actuator_biasprm[a, 2] = -kd
-        m.actuator_ctrlrange[a] = (C.JOINT_LOWER[j], C.JOINT_UPPER[j])
-        m.actuator_forcerange[a] = (-C.TORQUE_LIMITS[j], C.TORQUE_LIMITS[j])
+        m.actuator_ctrlrange[a] = (constants.JOINT_LOWER[j], constants.JOINT_UPPER[j])
+        m.actuator_forcerange[a] = (-constants.TORQUE_LIMITS[j], constants.TORQUE_LIMITS[j])
         m.actuator_forcelimited[a] = 1
         m.actuator_ctrllimited[a] = 1
     check_actuator_order(m)
@@ -83,25 +79,19 @@ def runner_model(entry: str, env_cfg: dict[str, Any]) -> mujoco.MjModel:
 
 def check_actuator_order(m: mujoco.MjModel) -> None:
     """Assert that actuator a drives joint ``ACTUATOR_TO_JOINT[a]`` (qpos order) of ``m``."""
-    import mujoco
-
     for a in range(m.nu):
         jname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0]))
-        want = C.JOINT_NAMES[int(C.ACTUATOR_TO_JOINT[a])]
+        want = constants.JOINT_NAMES[int(constants.ACTUATOR_TO_JOINT[a])]
         if jname != want:
             raise RuntimeError(f"actuator {a} drives {jname}, expected {want}; the Go2 model changed")
 
 
 def is_position_actuated(m: mujoco.MjModel) -> bool:
     """True for servo actuators (affine bias, MJX model), False for torque motors (``go2.xml``)."""
-    import mujoco
-
     return bool(np.all(m.actuator_biastype == mujoco.mjtBias.mjBIAS_AFFINE))
 
 
 def body_id(m: mujoco.MjModel, name: str) -> int:
-    import mujoco
-
     i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
     if i < 0:
         raise RuntimeError(f"the model has no body {name!r}")
@@ -109,8 +99,6 @@ def body_id(m: mujoco.MjModel, name: str) -> int:
 
 
 def geom_ids(m: mujoco.MjModel, names: tuple[str, ...]) -> np.ndarray:
-    import mujoco
-
     ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names]
     if min(ids) < 0:
         raise RuntimeError(f"the model lacks some of the geoms {names}")

@@ -39,6 +39,7 @@ class MLP(linen.Module):
 
 def make_network_factory(policy_hidden: Sequence[int], value_hidden: Sequence[int], layer_norm: bool = True):
     """A Brax ``network_factory(obs_size, action_size, preprocess_observations_fn)`` for these MLPs."""
+    # brax only here: inference (deterministic_action) must not import brax, which imports MJX
     from brax.training import distribution, networks
     from brax.training.agents.ppo.networks import PPONetworks
 

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from stages.policy.reference import Reference
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.kinematics import feet_world
 from stages.robot.rotations import quat_to_matrix, rotation_error_vector
 
@@ -36,7 +36,7 @@ REF_STEP_DIM = 3 + 1 + 1 + 3 + 2 + 4 + 12
 
 
 def policy_obs_dim(lookahead: int) -> int:
-    return PROPRIO_DIM + REF_STEP_DIM * lookahead + C.NUM_JOINTS
+    return PROPRIO_DIM + REF_STEP_DIM * lookahead + constants.NUM_JOINTS
 
 
 def privileged_obs_dim(lookahead: int) -> int:
@@ -90,7 +90,7 @@ def robot_state(
         torque=torque,
         feet_pos=feet,
         feet_vel=(feet - prev_feet) / dt,
-        contact=(feet[:, 2] < C.FOOT_RADIUS + contact_height).astype(qpos.dtype),
+        contact=(feet[:, 2] < constants.FOOT_RADIUS + contact_height).astype(qpos.dtype),
         base_linacc=(linvel_body - prev_linvel_body) / dt,
     )
 
@@ -104,7 +104,7 @@ def proprio(robot: RobotState, joint_offset: Any) -> Any:
     """Clean proprioception [30]; ``joint_offset`` [12] is the encoder zero offset (0 without randomisation)."""
     return jnp.concatenate([
         robot.base_angvel,
-        robot.joint_pos + joint_offset - jnp.asarray(C.DEFAULT_JOINT_POS),
+        robot.joint_pos + joint_offset - jnp.asarray(constants.DEFAULT_JOINT_POS),
         robot.joint_vel,
         gravity_body(robot.base_quat),
     ])

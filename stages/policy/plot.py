@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stages.policy.store import load_output
 from stages.policy.train import ERROR_CURVES
 
 
@@ -61,8 +62,6 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) != 2:
         print("usage: python -m stages.policy.plot POLICY.h5 OUT.png", file=sys.stderr)
         return 2
-    from stages.policy.store import load_output
-
     out = load_output(args[0])
     plot_curves(out.curves, args[1], title=f"{args[0]}: {out.env_steps:,} env steps")
     return 0

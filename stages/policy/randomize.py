@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from stages.policy.model import FLOOR, body_id, geom_ids
-from stages.robot import constants as C
+from stages.robot import constants
 
 _FIELDS = (
     "geom_friction", "dof_frictionloss", "dof_armature", "body_ipos", "body_mass", "dof_damping",
@@ -39,16 +39,16 @@ _FIELDS = (
 def joint_offset(sys: Any) -> Any:
     """Encoder zero offsets [12] (joint order) encoded in the actuator bias: offset = -bias0 / gain0."""
     off_act = -sys.actuator_biasprm[:, 0] / sys.actuator_gainprm[:, 0]
-    return off_act[jnp.asarray(C.JOINT_TO_ACTUATOR)]
+    return off_act[jnp.asarray(constants.JOINT_TO_ACTUATOR)]
 
 
 def make_randomization_fn(mj_model: Any, cfg: dict[str, Any]):
     """The Brax randomisation callback for ``mj_model`` (the training model) and the ``randomization`` config."""
-    base = body_id(mj_model, C.BASE_BODY)
-    fric_geoms = jnp.asarray(np.concatenate([geom_ids(mj_model, C.FOOT_GEOMS), geom_ids(mj_model, (FLOOR,))]))
+    base = body_id(mj_model, constants.BASE_BODY)
+    fric_geoms = jnp.asarray(np.concatenate([geom_ids(mj_model, constants.FOOT_GEOMS), geom_ids(mj_model, (FLOOR,))]))
     kp0 = jnp.asarray(mj_model.actuator_gainprm[:, 0])
     kd0 = -jnp.asarray(mj_model.actuator_biasprm[:, 2])
-    nj = C.NUM_JOINTS
+    nj = constants.NUM_JOINTS
 
     def uniform(key: Any, lohi: Any, shape: tuple[int, ...] = ()) -> Any:
         lo, hi = lohi

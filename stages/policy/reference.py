@@ -25,11 +25,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from stages.dataset.layout import open_dataset
 from stages.errors import ArtifactError, UsageError
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.kinematics import feet_in_base
 from stages.robot.representation import AbsTrajectory
 from stages.robot.rotations import quat_conj, quat_mul, quat_to_matrix, quat_to_rotvec, rpy_to_quat
@@ -77,7 +80,7 @@ def feet_ik(feet_base: np.ndarray, q0: np.ndarray | None = None, iterations: int
     Gauss-Newton on :func:`feet_in_base` from the default pose (knees bent backwards), clipped to limits."""
     target = np.asarray(feet_base, dtype=np.float64)
     lead = target.shape[:-2]
-    q = np.broadcast_to(C.DEFAULT_JOINT_POS if q0 is None else q0, lead + (12,)).copy()
+    q = np.broadcast_to(constants.DEFAULT_JOINT_POS if q0 is None else q0, lead + (12,)).copy()
     eps = 1e-6
     for _ in range(iterations):
         err = (target - feet_in_base(q)).reshape(lead + (4, 3))
@@ -93,7 +96,7 @@ def feet_ik(feet_base: np.ndarray, q0: np.ndarray | None = None, iterations: int
         H = JT @ J + 1e-6 * np.eye(3)
         step = np.linalg.solve(H, (JT @ err[..., None]))[..., 0]
         q = q + step.reshape(lead + (12,))
-        q = np.clip(q, C.JOINT_LOWER, C.JOINT_UPPER)
+        q = np.clip(q, constants.JOINT_LOWER, constants.JOINT_UPPER)
     return q
 
 
@@ -103,7 +106,7 @@ def from_arrays(
     feet_pos: np.ndarray,
     contact: np.ndarray,
     *,
-    dt: float = C.CONTROL_DT,
+    dt: float = constants.CONTROL_DT,
     base_linvel: np.ndarray | None = None,
     base_angvel: np.ndarray | None = None,
     joint_pos: np.ndarray | None = None,
@@ -143,7 +146,7 @@ def from_arrays(
     return ref
 
 
-def from_abs(traj: AbsTrajectory, dt: float = C.CONTROL_DT, joint_pos: np.ndarray | None = None) -> Reference:
+def from_abs(traj: AbsTrajectory, dt: float = constants.CONTROL_DT, joint_pos: np.ndarray | None = None) -> Reference:
     """A reference from an absolute trajectory (e.g. a plan: base_pos [T,3], base_rpy [T,3],
     feet_pos [T,4,3], contact [T,4]); velocities by differences, joints by IK unless given."""
     if np.ndim(traj.base_pos) != 2:
@@ -154,7 +157,7 @@ def from_abs(traj: AbsTrajectory, dt: float = C.CONTROL_DT, joint_pos: np.ndarra
     return from_arrays(traj.base_pos, quat, traj.feet_pos, contact, dt=dt, joint_pos=joint_pos)
 
 
-def from_dataset(arrays: dict[str, np.ndarray], dt: float = C.CONTROL_DT) -> Reference:
+def from_dataset(arrays: dict[str, np.ndarray], dt: float = constants.CONTROL_DT) -> Reference:
     """A reference from one dataset trajectory (the fields of ``stages.dataset.layout.FIELDS``)."""
     return from_arrays(
         arrays["base_pos"], arrays["base_quat"], arrays["feet_pos"], arrays["contact"], dt=dt,
@@ -191,15 +194,11 @@ def stack(refs: Sequence[Reference], dtype: Any = np.float32) -> Reference:
 
 def as_bank(ref: Reference) -> Reference:
     """A single reference as a bank of one (leading axis 1)."""
-    import jax
-
     return jax.tree.map(lambda x: np.asarray(x)[None], ref)
 
 
 def load_bank(path: str | Path, split: str = "train", max_trajectories: int = 0) -> tuple[Reference, list[str]]:
     """The references of a dataset split as a bank, and their names."""
-    from stages.dataset.layout import open_dataset
-
     with open_dataset(path) as ds:
         names = ds.names(split)
         if max_trajectories:
@@ -216,23 +215,16 @@ def load_bank(path: str | Path, split: str = "train", max_trajectories: int = 0)
 
 
 def _clip_t(bank: Reference, i: Any, t: Any) -> Any:
-    import jax.numpy as jnp
-
     return jnp.clip(t, 0, bank.length[i] - 1)
 
 
 def step_at(bank: Reference, i: Any, t: Any) -> Reference:
     """One step of reference ``i`` at step ``t`` (clipped into [0, length-1]); fields without T axis."""
-    import jax
-
     tc = _clip_t(bank, i, t)
     return jax.tree.map(lambda x: x[i, tc] if x.ndim > 1 else x[i], bank)
 
 
 def window(bank: Reference, i: Any, t: Any, n: int) -> Reference:
     """Steps t+1 .. t+n of reference ``i`` (each clipped to the last step): fields [n, ...]."""
-    import jax
-    import jax.numpy as jnp
-
     tc = jnp.clip(t + 1 + jnp.arange(n), 0, bank.length[i] - 1)
     return jax.tree.map(lambda x: x[i, tc] if x.ndim > 1 else jnp.broadcast_to(x[i], (n,)), bank)

@@ -15,7 +15,7 @@ from flax import struct
 
 from stages.policy.obs import RobotState
 from stages.policy.reference import Reference
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.rotations import quat_conj, quat_mul
 
 
@@ -82,21 +82,21 @@ def track_feet_contact(x: RewardInputs, p: dict) -> Any:
 
 def q_limit(x: RewardInputs, p: dict) -> Any:
     q, m = x.robot.joint_pos, p["q_limit_margin"]
-    return jnp.sum(jnp.minimum(q - m * jnp.asarray(C.JOINT_LOWER), 0.0) - jnp.maximum(q - m * jnp.asarray(C.JOINT_UPPER), 0.0))
+    return jnp.sum(jnp.minimum(q - m * jnp.asarray(constants.JOINT_LOWER), 0.0) - jnp.maximum(q - m * jnp.asarray(constants.JOINT_UPPER), 0.0))
 
 
 def q_default(x: RewardInputs, p: dict) -> Any:
     w = jnp.asarray([1.0, 1.0, p["calf_default_weight"]] * 4)
-    return jnp.exp(-jnp.sum(w * (x.robot.joint_pos - jnp.asarray(C.DEFAULT_JOINT_POS)) ** 2))
+    return jnp.exp(-jnp.sum(w * (x.robot.joint_pos - jnp.asarray(constants.DEFAULT_JOINT_POS)) ** 2))
 
 
 def q_vel(x: RewardInputs, p: dict) -> Any:
-    lim = p["q_vel_margin"] * jnp.asarray(C.VELOCITY_LIMITS)
+    lim = p["q_vel_margin"] * jnp.asarray(constants.VELOCITY_LIMITS)
     return -jnp.sum(jnp.maximum(jnp.abs(x.robot.joint_vel) - lim, 0.0))
 
 
 def q_acc(x: RewardInputs, p: dict) -> Any:
-    return -jnp.linalg.norm(x.joint_acc) / C.NUM_JOINTS
+    return -jnp.linalg.norm(x.joint_acc) / constants.NUM_JOINTS
 
 
 # --- Eq. 30: effort, smoothness, base ---------------------------------------------------------

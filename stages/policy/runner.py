@@ -21,12 +21,18 @@ import dataclasses
 from functools import partial
 from typing import Any
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 
+from stages.policy import rewards
 from stages.policy.model import body_id, is_position_actuated, runner_model
-from stages.policy.reference import Reference, as_bank
-from stages.robot import constants as C
-from stages.robot.rotations import quat_to_rpy
+from stages.policy.obs import policy_obs, robot_state
+from stages.policy.reference import Reference, as_bank, step_at, window
+from stages.robot import constants
+from stages.robot.kinematics import feet_world_from_qpos
+from stages.robot.rotations import quat_to_matrix, quat_to_rpy
 
 #: references are padded to a multiple of this many steps so new plans of similar length reuse the
 #: compiled observation function
@@ -58,9 +64,6 @@ class StepInfo:
 
 
 def _pad_bank(ref: Reference) -> Any:
-    import jax
-    import jax.numpy as jnp
-
     bank = as_bank(ref)
     T = bank.base_pos.shape[1]
     Tp = int(np.ceil(T / PAD_STEPS) * PAD_STEPS)
@@ -78,12 +81,6 @@ def _pad_bank(ref: Reference) -> Any:
 def _observe(bank: Any, t: Any, qpos: Any, qvel: Any, torque: Any, prev_feet: Any, prev_linvel_body: Any,
              last_action: Any, *, dt: float, contact_height: float, lookahead: int, xy_err_clip: float) -> tuple:
     """(policy obs [D], RobotState, errors) from the MuJoCo state; shared maths with the MJX env."""
-    import jax.numpy as jnp
-
-    from stages.policy import rewards
-    from stages.policy.obs import policy_obs, robot_state
-    from stages.policy.reference import step_at, window
-
     robot = robot_state(qpos, qvel, torque, prev_feet, prev_linvel_body, dt=dt, contact_height=contact_height)
     win = window(bank, 0, t, lookahead)
     obs = policy_obs(robot, win, last_action, jnp.zeros(12), jnp.zeros(30), xy_err_clip)
@@ -95,9 +92,6 @@ class Runner:
     Generator seeded with ``seed``."""
 
     def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0):
-        import jax
-        import mujoco
-
         self.policy = policy
         self.cfg = policy.config["env"]
         self.model = mj_model if mj_model is not None else runner_model(model, self.cfg)
@@ -106,13 +100,12 @@ class Runner:
         self._position = is_position_actuated(self.model)
         self._n_sub = int(round(self.cfg["ctrl_dt"] / self.cfg["sim_dt"]))
         self._dt = float(self.cfg["ctrl_dt"])
-        self._base = body_id(self.model, C.BASE_BODY)
+        self._base = body_id(self.model, constants.BASE_BODY)
         self._kp, self._kd = float(self.cfg["kp"]), float(self.cfg["kd"])
         self._pushes = pushes
         self._rng = np.random.default_rng(seed)
         self._observe = jax.jit(partial(_observe, dt=self._dt, contact_height=float(self.cfg["contact_height"]),
                                         lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"])))
-        self._mj = mujoco
         self.bank = None
         self.reference: Reference | None = None
         self.ref_t = 0
@@ -123,21 +116,18 @@ class Runner:
     def reset(self, reference: Reference, start_index: int = 0, qpos: np.ndarray | None = None,
               qvel: np.ndarray | None = None) -> StepInfo:
         """Put the robot at reference step ``start_index`` (or at ``qpos``/``qvel``) and follow ``reference``."""
-        mj = self._mj
-        mj.mj_resetData(self.model, self.data)
+        mujoco.mj_resetData(self.model, self.data)
         k = int(np.clip(start_index, 0, int(reference.length) - 1))
         if qpos is None:
             qpos = np.concatenate([reference.base_pos[k], reference.base_quat[k], reference.joint_pos[k]])
             qvel = np.concatenate([reference.base_linvel[k], reference.base_angvel[k], reference.joint_vel[k]])
         self.data.qpos[:] = qpos
-        self.data.qvel[:] = np.zeros(C.NV) if qvel is None else qvel
-        mj.mj_forward(self.model, self.data)
+        self.data.qvel[:] = np.zeros(constants.NV) if qvel is None else qvel
+        mujoco.mj_forward(self.model, self.data)
         self.set_reference(reference, k)
         self.steps = 0
         self._last_action = np.zeros(12, dtype=np.float32)
         self._targets = np.asarray(self.data.qpos[7:19]).copy()
-        from stages.robot.kinematics import feet_world_from_qpos
-
         self._prev_feet = feet_world_from_qpos(np.asarray(self.data.qpos))
         R = self._rot()
         self._prev_linvel_body = R.T @ self.data.qvel[0:3]
@@ -151,8 +141,6 @@ class Runner:
         self.ref_t = int(np.clip(start_index, 0, int(reference.length) - 1))
 
     def _rot(self) -> np.ndarray:
-        from stages.robot.rotations import quat_to_matrix
-
         return quat_to_matrix(np.asarray(self.data.qpos[3:7]))
 
     def _obs(self) -> tuple:
@@ -191,20 +179,20 @@ class Runner:
             raise RuntimeError("call reset(reference) before step()")
         obs, _, _ = self._obs()
         action = self.policy.act(obs)
-        targets = np.clip(C.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, C.JOINT_LOWER, C.JOINT_UPPER)
+        targets = np.clip(constants.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, constants.JOINT_LOWER, constants.JOINT_UPPER)
         force = self._push_force()
         self.data.xfrc_applied[self._base, :3] = force
         self._prev_feet = np.asarray(self._robot_feet())
         self._prev_linvel_body = self._rot().T @ self.data.qvel[0:3]
-        act = C.ACTUATOR_TO_JOINT
+        act = constants.ACTUATOR_TO_JOINT
         for _ in range(self._n_sub):
             if self._position:
                 self.data.ctrl[:] = targets[act]
             else:
                 q, qd = self.data.qpos[7:19], self.data.qvel[6:18]
-                tau = np.clip(self._kp * (targets - q) - self._kd * qd, -C.TORQUE_LIMITS, C.TORQUE_LIMITS)
+                tau = np.clip(self._kp * (targets - q) - self._kd * qd, -constants.TORQUE_LIMITS, constants.TORQUE_LIMITS)
                 self.data.ctrl[:] = tau[act]
-            self._mj.mj_step(self.model, self.data)
+            mujoco.mj_step(self.model, self.data)
         self._last_action = np.asarray(action, dtype=np.float32)
         self.steps += 1
         self.ref_t = min(self.ref_t + 1, int(self.reference.length) - 1)
@@ -215,8 +203,6 @@ class Runner:
         return self._info(None, robot, errors, action, force)
 
     def _robot_feet(self) -> np.ndarray:
-        from stages.robot.kinematics import feet_world_from_qpos
-
         return feet_world_from_qpos(np.asarray(self.data.qpos))
 
     def _info(self, _obs: Any, robot: Any, errors: dict, action: np.ndarray, force: np.ndarray) -> StepInfo:

@@ -23,10 +23,15 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from stages.errors import UsageError
 from stages.policy import compat
-from stages.policy import config as PC
+from stages.policy import config as policy_config
+from stages.policy.networks import make_network_factory
+from stages.policy.randomize import make_randomization_fn
 from stages.policy.reference import Reference
 
 #: Curves always recorded (plus every ``eval/episode_err/*`` and ``eval/episode_reward/*`` metric).
@@ -62,8 +67,6 @@ class _TimeUp(Exception):
 
 
 def _to_numpy(tree: Any) -> Any:
-    import jax
-
     return jax.tree.map(lambda x: np.asarray(x), _plain(tree))
 
 
@@ -87,8 +90,8 @@ def normalizer_to_tree(norm: Any) -> dict[str, Any]:
 
 
 def normalizer_from_tree(tree: dict[str, Any]) -> Any:
-    import jax
-    import jax.numpy as jnp
+    # brax only here and in run(): stages.policy.store imports this module, and loading a policy for
+    # inference must not import brax (which imports MJX)
     from brax.training import types
     from brax.training.acme import running_statistics as rs
 
@@ -106,9 +109,6 @@ def params_to_tree(params: tuple[Any, Any, Any]) -> dict[str, Any]:
 
 
 def params_from_tree(tree: dict[str, Any]) -> tuple[Any, Any, Any]:
-    import jax
-    import jax.numpy as jnp
-
     to_j = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), _plain(t))  # noqa: E731
     return normalizer_from_tree(tree["normalizer"]), to_j(tree["policy"]), to_j(tree["value"])
 
@@ -161,22 +161,18 @@ def run(
     time_limit: float | None = None,
 ) -> TrainOutput:
     """Train with Brax PPO; see the module docstring. ``config`` is a resolved policy config."""
-    PC.validate(config)
+    policy_config.validate(config)
     compat.install()
     compat.import_mjx()
-    import jax
+    # brax and MJX only when training (see normalizer_from_tree); mjx first, for its stdout prints
     from brax.training.agents.ppo import train as ppo
 
     from stages.policy.env import TrackingEnv
-    from stages.policy.networks import make_network_factory
-    from stages.policy.randomize import make_randomization_fn
     from stages.policy.wrappers import wrap_for_training
 
     ppo_cfg, net = config["ppo"], config["network"]
     devices = jax.local_device_count()
     if ppo_cfg["num_envs"] % devices:
-        from stages.errors import UsageError
-
         raise UsageError(f"ppo.num_envs ({ppo_cfg['num_envs']}) must be a multiple of the {devices} local devices")
     env = TrackingEnv(bank, config)
     eval_env = TrackingEnv(bank, config)
@@ -257,7 +253,7 @@ def _train(ppo: Any, env: Any, eval_env: Any, rfn: Any, factory: Any, wrap: Any,
         randomization_fn=rfn,
         network_factory=factory,
         num_timesteps=int(ppo_cfg["num_timesteps"]),
-        num_evals=PC.num_evals(ppo_cfg),
+        num_evals=policy_config.num_evals(ppo_cfg),
         episode_length=int(config["env"]["episode_length"]),
         num_envs=int(ppo_cfg["num_envs"]),
         batch_size=int(ppo_cfg["batch_size"]),

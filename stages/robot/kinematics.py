@@ -9,9 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.rotations import quat_to_matrix, rot_x, rot_y, xp_of
 
 
@@ -21,11 +19,11 @@ def feet_in_base(q: Any) -> Any:
     q = xp.asarray(q)
     legs = q.reshape(q.shape[:-1] + (4, 3))
     hip, thigh, calf = legs[..., 0], legs[..., 1], legs[..., 2]
-    foot = xp.asarray(C.FOOT_OFFSET)
-    calf_off = xp.asarray(C.CALF_OFFSET)
+    foot = xp.asarray(constants.FOOT_OFFSET)
+    calf_off = xp.asarray(constants.CALF_OFFSET)
     in_thigh = calf_off + (rot_y(calf) @ foot[..., None])[..., 0]
-    in_hip = xp.asarray(C.THIGH_OFFSETS) + (rot_y(thigh) @ in_thigh[..., None])[..., 0]
-    return xp.asarray(C.HIP_OFFSETS) + (rot_x(hip) @ in_hip[..., None])[..., 0]
+    in_hip = xp.asarray(constants.THIGH_OFFSETS) + (rot_y(thigh) @ in_thigh[..., None])[..., 0]
+    return xp.asarray(constants.HIP_OFFSETS) + (rot_x(hip) @ in_hip[..., None])[..., 0]
 
 
 def feet_world(base_pos: Any, base_quat: Any, q: Any) -> Any:
@@ -43,7 +41,3 @@ def feet_world_from_qpos(qpos: Any) -> Any:
     """[..., 19] MuJoCo qpos (xyz, quat wxyz, 12 joints) -> [..., 4, 3] foot centres, world frame."""
     return feet_world(qpos[..., 0:3], qpos[..., 3:7], qpos[..., 7:19])
 
-
-def standing_feet_world() -> np.ndarray:
-    """Foot centres of the default pose at the default base height, [4, 3]."""
-    return feet_world_from_qpos(C.STANDING_QPOS)

@@ -3,20 +3,18 @@
 Entry points: ``go2`` / ``scene`` (torque motors; Drake and CPU MuJoCo) and ``go2_mjx`` / ``scene_mjx``
 (position actuators, primitive collision geoms; MJX). ``MENAGERIE_ROOT`` (a folder holding
 ``unitree_go2/``) is honoured first, which is how offline machines find the model; otherwise the
-``mujoco_menagerie`` package resolves (and if needed downloads) it. MuJoCo is imported lazily.
+``mujoco_menagerie`` package resolves (and if needed downloads) it; it is imported only then.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+
+import mujoco
 
 from stages.errors import ModelNotFoundError
 from stages.robot.constants import ROBOT
-
-if TYPE_CHECKING:  # pragma: no cover
-    import mujoco
 
 ENTRIES = ("go2", "scene", "go2_mjx", "scene_mjx")
 
@@ -63,13 +61,9 @@ def xml_path(entry: str = "scene") -> Path:
 
 def load_mj_model(entry: str = "scene") -> mujoco.MjModel:
     """Compile a Go2 entry point into a ``mujoco.MjModel``."""
-    import mujoco
-
     return mujoco.MjModel.from_xml_path(str(xml_path(entry)))
 
 
 def load_mj_spec(entry: str = "scene") -> mujoco.MjSpec:
     """The entry as an editable ``mujoco.MjSpec`` (add obstacles, markers, ... then ``.compile()``)."""
-    import mujoco
-
     return mujoco.MjSpec.from_file(str(xml_path(entry)))

@@ -17,6 +17,8 @@ def xp_of(*arrays: Any):
     for a in arrays:
         if a is None or isinstance(a, np.ndarray | np.generic | float | int | list | tuple):
             continue
+        # here, not at the top: the numpy users (dataset generation, Drake) stay JAX-free, and a JAX
+        # input means JAX is imported already
         import jax.numpy as jnp
 
         return jnp

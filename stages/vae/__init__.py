@@ -5,8 +5,11 @@
 ``spline`` (3.2.3): latent trajectories as cubic B-splines with two polar dimensions
 (:mod:`stages.vae.splines`, :mod:`stages.vae.spline_model`, :mod:`stages.vae.spline_train`,
 :mod:`stages.vae.spline_latent`).
-The planner uses both only through :mod:`stages.vae.api` and :func:`load_latent_model`. The library
+Each kind is one entry of the registry :mod:`stages.vae.kinds` (wired in :mod:`stages.vae.ar_kind`,
+:mod:`stages.vae.spline_kind`); the training loop both share is :mod:`stages.vae.training`.
+The planner uses the VAEs only through :mod:`stages.vae.api` and :func:`load_latent_model`. The library
 entry points are :func:`stages.vae.run.run` (train + evaluate) and :func:`stages.vae.run.evaluate`.
+Nothing here needs MuJoCo or Drake.
 """
 
 from __future__ import annotations
@@ -14,23 +17,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from stages.vae import kinds
+from stages.vae.store import read_vae
+
 
 def load_latent_model(path: str | Path) -> Any:
     """Load a VAE artifact (kind ``vae``) as a :class:`stages.vae.api.LatentModel`.
 
-    Returns an :class:`~stages.vae.ar_latent.ArLatentModel` or a
-    :class:`~stages.vae.spline_latent.SplineLatentModel` (by the artifact's ``model`` attribute); both
-    carry ``model_id`` (also in the artifact manifest's metrics) and ``path``. ArtifactError if the file
-    is missing, not a vae artifact, or incomplete.
+    Returns the artifact's kind's model (by its ``model`` attribute: an
+    :class:`~stages.vae.ar_latent.ArLatentModel` or a :class:`~stages.vae.spline_latent.SplineLatentModel`);
+    it carries ``model_id`` (also in the artifact manifest's metrics) and ``path``. ArtifactError if the
+    file is missing, not a vae artifact, or incomplete.
     """
-    from stages.vae.store import read_vae
-
     stored = read_vae(path)
-    if stored["model"] == "autoregressive":
-        from stages.vae.ar_latent import from_stored
-    else:
-        from stages.vae.spline_latent import from_stored
-    return from_stored(stored)
+    return kinds.get(stored["model"]).latent_model(stored)
 
 
 __all__ = ["load_latent_model"]

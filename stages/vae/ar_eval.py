@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stages.vae import ar_model as M
+from stages.vae import ar_model
 from stages.vae.ar_latent import ArLatentModel
 from stages.vae.data import TrajectorySet
 from stages.vae.evaluation import index_start, local_abs, slice_abs, stack_starts, start_at, to_numpy
@@ -86,7 +86,7 @@ def evaluate(model: ArLatentModel, data: TrajectorySet, cfg: dict) -> tuple[dict
     def rollouts(m: ArLatentModel) -> Any:
         return to_numpy(jax.jit(jax.vmap(lambda z, s: m.decode(z, s, H)))(zs, S_roll))
 
-    untrained = ArLatentModel(M.init_params(model.cfg, jax.random.PRNGKey(cfg["seed"] + 1000)), model.norm, model.cfg)
+    untrained = ArLatentModel(ar_model.init_params(model.cfg, jax.random.PRNGKey(cfg["seed"] + 1000)), model.norm, model.cfg)
     thr = ev["slip_threshold_m"]
     prior = rollouts(model)
     prior_u = rollouts(untrained)

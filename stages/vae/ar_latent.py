@@ -19,18 +19,19 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from stages.robot.constants import CONTROL_DT
 from stages.robot.representation import rel_to_abs, rel_to_context
-from stages.vae import ar_model as M
+from stages.vae import ar_model
 from stages.vae.api import Decoded, StartState
 
 
 @dataclass(frozen=True, eq=False)
 class ArLatentModel:
     params: Any
-    norm: M.ArNorm
+    norm: ar_model.ArNorm
     cfg: dict
     model_id: str = ""
     path: str = ""
@@ -64,7 +65,7 @@ class ArLatentModel:
         """Pure JAX: z [param_dim(horizon_steps)] -> Decoded over horizon_steps(horizon_steps) steps."""
         L = self.num_latents(horizon_steps)
         zs = jnp.reshape(z, (L, self.latent_dim))
-        rel, logits = M.decode_sequence(self.params, self.cfg, self.norm, jnp.asarray(start.context), zs)
+        rel, logits = ar_model.decode_sequence(self.params, self.cfg, self.norm, jnp.asarray(start.context), zs)
         base_pos = jnp.asarray(start.base_pos)
         traj = rel_to_abs(rel, base_pos[:2], jnp.asarray(start.base_rpy)[2], self.dt)
         return Decoded(rel=rel, abs=traj, latents=zs, aux={"contact_logits": logits})
@@ -83,15 +84,13 @@ class ArLatentModel:
         L = rel_history.shape[0] // self.steps_per_latent
         if L < 1:
             raise ValueError(f"need at least {self.steps_per_latent} future steps to encode, got {rel_history.shape[0]}")
-        mu, _ = M.encode_sequence(self.params, self.cfg, self.norm, jnp.asarray(context), rel_history)
+        mu, _ = ar_model.encode_sequence(self.params, self.cfg, self.norm, jnp.asarray(context), rel_history)
         return mu.reshape(-1)
 
 
 def from_stored(stored: dict) -> ArLatentModel:
     """Build the model from :func:`stages.vae.store.read_vae` output."""
-    import jax
-
-    norm = M.ArNorm(jnp.asarray(stored["norm"]["mean"]), jnp.asarray(stored["norm"]["std"]))
+    norm = ar_model.ArNorm(jnp.asarray(stored["norm"]["mean"]), jnp.asarray(stored["norm"]["std"]))
     return ArLatentModel(
         params=jax.tree.map(jnp.asarray, stored["params"]),
         norm=norm,

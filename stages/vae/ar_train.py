@@ -16,9 +16,7 @@ reproduces an uninterrupted one exactly.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import jax
@@ -28,17 +26,20 @@ import optax
 
 from stages.config import require
 from stages.robot.representation import CONTACT, REL_DIM
-from stages.vae import ar_model as M
+from stages.vae import ar_model
 from stages.vae.data import TrajectorySet, zscore_stats
 from stages.vae.losses import bce_logits, kl_std_normal, reparameterise
+from stages.vae.training import TrainResult, TrainState, fit, steady_seconds
 
 CURVE_KEYS = ("total", "recon", "contact", "kl", "p_autoreg", "lr")
+#: The checkpoint key of the step count (epochs done).
+STEP_KEY = "epoch"
 
 
 def default_config() -> dict[str, Any]:
     return {
         "seed": 0,
-        "model": M.default_model_config(),
+        "model": ar_model.default_model_config(),
         "data": {"num_trajectories": 100},
         "train": {
             "epochs": 400,
@@ -99,9 +100,9 @@ def valid_starts(data: TrajectorySet, length: int) -> np.ndarray:
     return np.asarray(pairs, np.int32).reshape(-1, 2)
 
 
-def make_norm(data: TrajectorySet) -> M.ArNorm:
+def make_norm(data: TrajectorySet) -> ar_model.ArNorm:
     mean, std = zscore_stats(data.steps())
-    return M.ArNorm(jnp.asarray(mean), jnp.asarray(std))
+    return ar_model.ArNorm(jnp.asarray(mean), jnp.asarray(std))
 
 
 def make_optimizer(cfg: dict, steps_per_epoch: int) -> optax.GradientTransformation:
@@ -110,7 +111,7 @@ def make_optimizer(cfg: dict, steps_per_epoch: int) -> optax.GradientTransformat
     return optax.adam(optax.linear_schedule(t["lr_start"], t["lr_end"], total))
 
 
-def rollout_loss(params: Any, cfg: dict, norm: M.ArNorm, seg: Any, use_ar: Any, key: Any) -> tuple[Any, dict]:
+def rollout_loss(params: Any, cfg: dict, norm: ar_model.ArNorm, seg: Any, use_ar: Any, key: Any) -> tuple[Any, dict]:
     """Eq. 23 over the M sub-slices of a batch of slices.
 
     seg: [B, M, l_ctx + N, 35] physical context form of each sub-slice; use_ar: [B, M] bool.
@@ -126,9 +127,9 @@ def rollout_loss(params: Any, cfg: dict, norm: M.ArNorm, seg: Any, use_ar: Any, 
     def body(prev_ctx: Any, xs: Any) -> tuple[Any, Any]:
         c_true, o, a, k = xs
         ctx = jnp.where(a[:, None, None], jax.lax.stop_gradient(prev_ctx), c_true)
-        mu, logvar = M.encode_step(params, cfg["model"], norm, ctx, o)
+        mu, logvar = ar_model.encode_step(params, cfg["model"], norm, ctx, o)
         z = reparameterise(k, mu, logvar)
-        rel, logits, nxt = M.decode_step(params, cfg["model"], norm, ctx, z)
+        rel, logits, nxt = ar_model.decode_step(params, cfg["model"], norm, ctx, z)
         recon = jnp.mean((norm.rel_nc(rel) - norm.rel_nc(o)) ** 2)
         contact = jnp.mean(bce_logits(logits, o[..., CONTACT]))
         kl = jnp.mean(kl_std_normal(mu, logvar))
@@ -151,7 +152,7 @@ def gather_segments(ctx_all: Any, idx: Any, cfg: dict) -> Any:
     return jax.vmap(one)(idx)
 
 
-def make_epoch_fn(cfg: dict, norm: M.ArNorm, ctx_all: Any, optimizer: optax.GradientTransformation) -> Callable:
+def make_epoch_fn(cfg: dict, norm: ar_model.ArNorm, ctx_all: Any, optimizer: optax.GradientTransformation) -> Callable:
     """Jitted (params, opt_state, idx [nb, B, 2], p, key) -> (params, opt_state, per-batch terms [nb])."""
     rollouts = cfg["train"]["rollouts"]
 
@@ -174,18 +175,6 @@ def make_epoch_fn(cfg: dict, norm: M.ArNorm, ctx_all: Any, optimizer: optax.Grad
     return epoch
 
 
-@dataclass
-class TrainResult:
-    """What :func:`train` returns. ``done`` is False when it stopped early on its time budget."""
-
-    params: Any
-    norm: M.ArNorm
-    curves: dict[str, list[float]]
-    epochs_done: int
-    done: bool
-    stats: dict[str, Any] = field(default_factory=dict)
-
-
 def train(
     cfg: dict,
     data: TrajectorySet,
@@ -195,7 +184,7 @@ def train(
     checkpoint: Callable[[dict], None] | None = None,
     time_budget_s: float | None = None,
 ) -> TrainResult:
-    """Train (or continue training) the autoregressive VAE on ``data``.
+    """Train (or continue training) the autoregressive VAE on ``data``; ``step`` counts epochs.
 
     resume: a state dict from a previous ``checkpoint`` call (params, opt_state leaves, epoch, curves, norm).
     progress(epoch_done, epochs, last_terms) after each epoch; checkpoint(state) every
@@ -211,74 +200,33 @@ def train(
     nb = max(1, len(pairs) // B)
     epochs = cfg["train"]["epochs"]
     optimizer = make_optimizer(cfg, nb)
-    root = jax.random.PRNGKey(cfg["seed"])
-    k_init, k_train = jax.random.split(root)
-
+    k_init, k_train = jax.random.split(jax.random.PRNGKey(cfg["seed"]))
     if resume is None:
-        norm = make_norm(data)
-        params = M.init_params(cfg["model"], k_init)
-        opt_state = optimizer.init(params)
-        start_epoch = 0
-        curves: dict[str, list[float]] = {k: [] for k in CURVE_KEYS}
+        state = TrainState.create(ar_model.init_params(cfg["model"], k_init), optimizer, make_norm(data), CURVE_KEYS)
     else:
-        norm = M.ArNorm(jnp.asarray(resume["norm"]["mean"]), jnp.asarray(resume["norm"]["std"]))
-        params = jax.tree.map(jnp.asarray, resume["params"])
-        treedef = jax.tree.structure(optimizer.init(params))
-        opt_state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in resume["opt_state"]])
-        start_epoch = int(resume["epoch"])
-        curves = {k: list(map(float, resume["curves"][k])) for k in CURVE_KEYS}
-
-    ctx_all = jnp.asarray(data.ctx)
-    epoch_fn = make_epoch_fn(cfg, norm, ctx_all, optimizer)
+        state = TrainState.restore(resume, optimizer, ar_model.ArNorm, CURVE_KEYS, STEP_KEY)
+    epoch_fn = make_epoch_fn(cfg, state.norm, jnp.asarray(data.ctx), optimizer)
     lr_fn = optax.linear_schedule(cfg["train"]["lr_start"], cfg["train"]["lr_end"], max(1, epochs * nb))
 
-    def state(ep: int) -> dict:
-        return {
-            "params": jax.device_get(params),
-            "opt_state": [np.asarray(x) for x in jax.tree.leaves(opt_state)],
-            "epoch": ep,
-            "curves": {k: np.asarray(v, np.float64) for k, v in curves.items()},
-            "norm": {"mean": np.asarray(norm.mean), "std": np.asarray(norm.std)},
-        }
-
-    t0 = last_ckpt = time.monotonic()
-    ep = start_epoch
-    epoch_times: list[float] = []
-    while ep < epochs:
-        te = time.monotonic()
+    def one_epoch(st: TrainState) -> tuple[TrainState, dict]:
+        ep = st.step
         rng = np.random.default_rng([cfg["seed"], ep])
         order = rng.permutation(len(pairs))
         while len(order) < nb * B:
             order = np.concatenate([order, rng.permutation(len(pairs))])
         idx = jnp.asarray(pairs[order[: nb * B]].reshape(nb, B, 2))
         p = p_autoreg(cfg, ep)
-        params, opt_state, terms = epoch_fn(params, opt_state, idx, jnp.float32(p), jax.random.fold_in(k_train, ep))
+        params, opt_state, terms = epoch_fn(st.params, st.opt_state, idx, jnp.float32(p), jax.random.fold_in(k_train, ep))
         terms = {k: float(np.mean(np.asarray(v))) for k, v in terms.items()}
-        for k in ("total", "recon", "contact", "kl"):
-            curves[k].append(terms[k])
-        curves["p_autoreg"].append(p)
-        curves["lr"].append(float(lr_fn(ep * nb)))
-        ep += 1
-        epoch_times.append(time.monotonic() - te)
-        if progress is not None:
-            progress(ep, epochs, {**terms, "p_autoreg": p})
-        now = time.monotonic()
-        out_of_time = time_budget_s is not None and now - t0 >= time_budget_s and ep < epochs
-        if checkpoint is not None and (now - last_ckpt >= cfg["checkpoint_every_s"] or out_of_time or ep == epochs):
-            checkpoint(state(ep))
-            last_ckpt = now
-        if out_of_time:
-            break
-    # throughput from epochs after the first of this call (the first includes compilation)
-    steady = epoch_times[1:] if len(epoch_times) > 1 else epoch_times
-    stats = {
-        "batches_per_epoch": nb,
-        "slice_starts": int(len(pairs)),
-        "updates": ep * nb,
-    }
-    if steady:
-        sec = float(np.mean(steady))
+        values = {**terms, "p_autoreg": p, "lr": float(lr_fn(ep * nb))}
+        return st.advance(params, opt_state, ep + 1, values), {**terms, "p_autoreg": p}
+
+    state, times = fit(state, epochs, one_epoch, step_key=STEP_KEY, checkpoint_every_s=cfg["checkpoint_every_s"],
+                       progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
+    stats: dict[str, Any] = {"batches_per_epoch": nb, "slice_starts": int(len(pairs)), "updates": state.step * nb}
+    sec = steady_seconds(times)
+    if sec is not None:
         stats["epoch_s"] = sec
         stats["train_slices_per_s"] = nb * B / sec
         stats["train_windows_per_s"] = nb * B * cfg["train"]["rollouts"] / sec
-    return TrainResult(jax.device_get(params), norm, curves, ep, ep >= epochs, stats)
+    return TrainResult(jax.device_get(state.params), state.norm, state.curves, state.step, state.step >= epochs, stats)

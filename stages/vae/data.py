@@ -14,7 +14,7 @@ import numpy as np
 
 from stages.dataset.layout import open_dataset
 from stages.errors import UsageError
-from stages.robot.representation import CONTACT, CTX_DIM, REL_DIM, rel_to_context
+from stages.robot.representation import CTX_DIM, REL_DIM, rel_to_context
 
 
 @dataclass(frozen=True)
@@ -82,11 +82,6 @@ def load_split(
     return pack_trajectories(rels, kept, dt)
 
 
-def load_rel(path: str | Path, names: list[str]) -> list[np.ndarray]:
-    with open_dataset(path) as ds:
-        return [ds.rel(n).astype(np.float32) for n in names]
-
-
 def zscore_stats(x: np.ndarray, min_std: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Per-column mean and std of x [N, D] (float32); std below ``min_std`` becomes 1."""
     mean = x.mean(0).astype(np.float32)
@@ -102,6 +97,3 @@ def minmax_stats(x: np.ndarray, min_range: float = 1e-6) -> tuple[np.ndarray, np
     hi = np.where(hi - lo < min_range, lo + 1.0, hi).astype(np.float32)
     return lo, hi
 
-
-def contact_columns() -> np.ndarray:
-    return np.arange(REL_DIM)[CONTACT]

@@ -3,7 +3,8 @@
 Autoregressive (thesis Figs. 11-13): loss.png, recon_abs.png, recon_rel.png, prior_rollouts.png.
 Spline (Figs. 14-16, A.4): loss.png, recon_abs.png (encoder path, filtered), recon_rel.png,
 spline_recon_abs.png (spline path, filtered), latent_spline_fit.png, filter.png.
-Solid lines: model; dashed: data. :func:`write_plots` returns the written paths.
+Solid lines: model; dashed: data. :func:`write_plots` (any kind, through :mod:`stages.vae.kinds`)
+returns the written paths. matplotlib is imported on first use, so the module imports without it.
 """
 
 from __future__ import annotations
@@ -11,10 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
 
 from stages.robot.representation import REL_NAMES
-from stages.vae import splines as S
+from stages.vae import kinds, splines
+from stages.vae.evaluation import local_abs
 
 
 def _plt() -> Any:
@@ -133,7 +136,8 @@ def _prior_figure(prior: Any, dt: float, path: Path) -> Path:
     return _save(fig, path)
 
 
-def spline_plots(curves: dict, plot: dict, folder: Path, r_min: float) -> list[Path]:
+def spline_plots(curves: dict, plot: dict, folder: Path) -> list[Path]:
+    """``plot``: spline_eval's plot data (it holds the model's ``r_min`` for the polar latents)."""
     out = []
     it = np.asarray(curves.get("iteration", []), float)
     out.append(_loss(curves, [("Total", ["total"]), ("Reconstruct other", ["recon", "recon_spline"]),
@@ -142,8 +146,6 @@ def spline_plots(curves: dict, plot: dict, folder: Path, r_min: float) -> list[P
     if not plot or "true_rel" not in plot:
         return out
     dt = plot["dt"]
-    from stages.vae.evaluation import local_abs
-
     true_abs = plot["true_abs"]
     enc = local_abs(plot["encoder_filtered"], dt)
     spl = local_abs(plot["spline_filtered"], dt)
@@ -154,14 +156,12 @@ def spline_plots(curves: dict, plot: dict, folder: Path, r_min: float) -> list[P
                            folder / "recon_rel.png", "held-out reconstruction, relative representation (min-max)"))
     out.append(_abs_figure(true_abs, [(spl, "spline path")], dt, folder / "spline_recon_abs.png",
                            "held-out reconstruction through the spline fit, filtered"))
-    out.append(_latent_figure(plot["mu"], plot["tau_spline"], dt, r_min, folder / "latent_spline_fit.png"))
+    out.append(_latent_figure(plot["mu"], plot["tau_spline"], dt, plot["r_min"], folder / "latent_spline_fit.png"))
     out.append(_filter_figure(plot, dt, folder / "filter.png"))
     return out
 
 
 def _latent_figure(mu: np.ndarray, tau: np.ndarray, dt: float, r_min: float, path: Path) -> Path:
-    import jax.numpy as jnp
-
     plt = _plt()
     t = np.arange(mu.shape[0]) * dt
     fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
@@ -175,10 +175,10 @@ def _latent_figure(mu: np.ndarray, tau: np.ndarray, dt: float, r_min: float, pat
         axes[1].plot(t, tau[:, d], "-", color=f"C{d}", label=f"z{d}")
     axes[1].set_title("polar latents in Cartesian form")
     axes[1].legend(fontsize=7)
-    ph_m, lr_m = (np.asarray(a) for a in S.cart_to_polar(jnp.asarray(mu[:, :2]), r_min))
-    ph_t, lr_t = (np.asarray(a) for a in S.cart_to_polar(jnp.asarray(tau[:, :2]), r_min))
-    axes[2].plot(t, np.asarray(S.phase_velocity(jnp.asarray(ph_m))), ":", color="C0")
-    axes[2].plot(t, np.asarray(S.phase_velocity(jnp.asarray(ph_t))), "-", color="C0", label="phase velocity (rad/step)")
+    ph_m, lr_m = (np.asarray(a) for a in splines.cart_to_polar(jnp.asarray(mu[:, :2]), r_min))
+    ph_t, lr_t = (np.asarray(a) for a in splines.cart_to_polar(jnp.asarray(tau[:, :2]), r_min))
+    axes[2].plot(t, np.asarray(splines.phase_velocity(jnp.asarray(ph_m))), ":", color="C0")
+    axes[2].plot(t, np.asarray(splines.phase_velocity(jnp.asarray(ph_t))), "-", color="C0", label="phase velocity (rad/step)")
     axes[2].plot(t, lr_m, ":", color="C1")
     axes[2].plot(t, lr_t, "-", color="C1", label="log radius")
     axes[2].set_title("polar representation")
@@ -203,9 +203,9 @@ def _filter_figure(plot: dict, dt: float, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_plots(model: str, curves: dict, plot: dict, folder: str | Path, r_min: float = 0.01) -> list[Path]:
+def write_plots(model: str, curves: dict, plot: dict, folder: str | Path, r_min: float | None = None) -> list[Path]:
+    """The figures of VAE kind ``model`` into ``folder`` (created). ``r_min`` is not used (the spline plot
+    data carries the model's own); it stays until gmmloco_cli/train_vae.py stops passing it."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    if model == "autoregressive":
-        return ar_plots(curves, plot, folder)
-    return spline_plots(curves, plot, folder, r_min)
+    return kinds.get(model).plots(curves, plot, folder)

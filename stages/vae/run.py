@@ -17,18 +17,16 @@ from typing import Any
 import numpy as np
 
 from stages.errors import UsageError
-from stages.vae import ar_train, spline_train
+from stages.vae import kinds
 from stages.vae.data import TrajectorySet, load_split, pack_trajectories
+from stages.vae.training import norm_arrays
 
-MODELS = ("autoregressive", "spline")
+#: The VAE kinds (``--model`` values), from the registry.
+MODELS = kinds.NAMES
 
 
 def default_config(model: str) -> dict[str, Any]:
-    if model == "autoregressive":
-        return ar_train.default_config()
-    if model == "spline":
-        return spline_train.default_config()
-    raise UsageError(f"--model must be one of {', '.join(MODELS)}, got {model!r}")
+    return kinds.get(model).default_config()
 
 
 @dataclass
@@ -72,33 +70,16 @@ def run(
     evaluate_model: bool = True,
 ) -> Output:
     """Train ``model`` on ``dataset`` with the resolved config ``cfg``; evaluate it when training is done."""
-    if model == "autoregressive":
-        ar_train.validate(cfg)
-        why = (f" (a training slice is model.context_steps {cfg['model']['context_steps']} + train.rollouts "
-               f"{cfg['train']['rollouts']} x model.steps {cfg['model']['steps']} steps, from step 1)")
-        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg) + 1,
-                          why=why)
-        res = ar_train.train(cfg, data, resume=resume, progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
-        out = Output(model, dict(cfg["model"]), res.params,
-                     {"mean": np.asarray(res.norm.mean), "std": np.asarray(res.norm.std)}, {},
-                     {k: np.asarray(v) for k, v in res.curves.items()}, res.done, res.epochs_done)
-        out.metrics["train"] = {**res.stats, "trajectories": len(data.names),
-                                "final": {k: float(v[-1]) for k, v in res.curves.items() if len(v)}}
-    elif model == "spline":
-        spline_train.validate(cfg)
-        data = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=cfg["train"]["slice_steps"],
-                          why=" (train.slice_steps)")
-        res = spline_train.train(cfg, data, resume=resume, progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
-        out = Output(model, dict(cfg["model"]), res.params,
-                     {"lo": np.asarray(res.norm.lo), "hi": np.asarray(res.norm.hi)}, {},
-                     {k: np.asarray(v) for k, v in res.curves.items()}, res.done, res.iterations_done)
-        out.metrics["train"] = {**res.stats, "trajectories": len(data.names),
-                                "final": {k: float(v[-1]) for k, v in res.curves.items() if len(v)}}
-        if res.done:
-            lat = spline_train.encode_dataset(res.params, cfg, res.norm, data, cfg["stats"]["num_trajectories"])
-            out.stats = spline_train.latent_statistics(lat, cfg["model"]["r_min"])
-    else:
-        raise UsageError(f"--model must be one of {', '.join(MODELS)}, got {model!r}")
+    kind = kinds.get(model)
+    kind.validate(cfg)
+    data = kind.train_data(cfg, dataset)
+    res = kind.train(cfg, data, resume=resume, progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
+    out = Output(model, dict(cfg["model"]), res.params, norm_arrays(res.norm), {},
+                 {k: np.asarray(v) for k, v in res.curves.items()}, res.done, res.step)
+    out.metrics["train"] = {**res.stats, "trajectories": len(data.names),
+                            "final": {k: float(v[-1]) for k, v in res.curves.items() if len(v)}}
+    if res.done:
+        out.stats = kind.model_stats(res.params, res.norm, cfg, data)
     if out.done and evaluate_model:
         metrics, plot = evaluate(out, cfg, dataset, data)
         out.metrics.update(metrics)
@@ -110,30 +91,17 @@ def latent_model(out: Output) -> Any:
     """The planner view (LatentModel) of a run's output."""
     stored = {"model": out.model, "model_config": out.model_config, "params": out.params, "norm": out.norm,
               "stats": out.stats, "model_id": "", "path": ""}
-    if out.model == "autoregressive":
-        from stages.vae.ar_latent import from_stored
-    else:
-        from stages.vae.spline_latent import from_stored
-    return from_stored(stored)
+    return kinds.get(out.model).latent_model(stored)
 
 
 def evaluate(out: Output, cfg: dict, dataset: str | Path, train: TrajectorySet | None = None) -> tuple[dict, dict]:
-    """Evaluate a trained model (see ar_eval / spline_eval) -> (metrics, plot data)."""
+    """Evaluate a trained model (the kind's ``evaluate``) -> (metrics, plot data). ``train``: the training
+    trajectories (loaded from ``dataset`` if None); held-out ones as :func:`heldout_set` picks them."""
+    kind = kinds.get(out.model)
     lm = latent_model(out)
-    if out.model == "autoregressive":
-        from stages.vae import ar_eval
-
-        if train is None:
-            train = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=ar_train.slice_length(cfg) + 1)
-        held, source = heldout_set(dataset, train, min_length=1)
-        metrics, plot = ar_eval.evaluate(lm, held, cfg)
-    else:
-        from stages.vae import spline_eval
-
-        if train is None:
-            train = load_split(dataset, "train", cfg["data"]["num_trajectories"], min_length=cfg["train"]["slice_steps"])
-        held, source = heldout_set(dataset, train, min_length=1)
-        lat = spline_train.encode_dataset(out.params, cfg, lm.norm, train, cfg["stats"]["num_trajectories"])
-        metrics, plot = spline_eval.evaluate(lm, held, train, lat, cfg)
+    if train is None:
+        train = kind.train_data(cfg, dataset)
+    held, source = heldout_set(dataset, train, min_length=1)
+    metrics, plot = kind.evaluate(lm, held, train, cfg)
     metrics["heldout_source"] = source
     return metrics, plot

@@ -20,8 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from stages.robot.representation import REL_NAMES
-from stages.vae import spline_model as SM
-from stages.vae import splines as S
+from stages.vae import spline_model, splines
 from stages.vae.data import TrajectorySet
 from stages.vae.evaluation import local_abs, slice_abs, stack_starts, start_at, to_numpy
 from stages.vae.metrics import drift, rel_errors
@@ -36,24 +35,25 @@ def _paths(model: SplineLatentModel, rel: np.ndarray) -> dict[str, Any]:
     mu, _ = model.encode_latents(rel)
     T_z = mu.shape[0]
     B = model.basis(T_z)
-    p = S.fit_latent_trajectory(B, mu, m["ridge_lambda"], m["r_min"])
-    tau = S.reconstruct_latent_trajectory(B, p, m["r_min"])
+    p = splines.fit_latent_trajectory(B, mu, m["ridge_lambda"], m["r_min"])
+    tau = splines.reconstruct_latent_trajectory(B, p, m["r_min"])
     out = {"mu": mu, "tau_spline": tau}
     for name, lat in (("encoder", mu), ("spline", tau)):
         for filt, alpha in (("filtered", m["filter_alpha"]), ("unfiltered", None)):
-            out[f"{name}_{filt}"] = SM.decode_trajectory(model.params, m, model.norm, lat, alpha)[0]
+            out[f"{name}_{filt}"] = spline_model.decode_trajectory(model.params, m, model.norm, lat, alpha)[0]
     return out
 
 
 def evaluate(model: SplineLatentModel, heldout: TrajectorySet, train: TrajectorySet, train_latents: list,
              cfg: dict) -> tuple[dict, dict]:
-    """-> (metrics, plot data). ``train_latents``: (mu, std) pairs of ``train``'s first trajectories
-    (from ``spline_train.encode_dataset``)."""
+    """-> (metrics, plot data: dt, lo, hi, r_min and the first trajectory's paths). ``train_latents``:
+    (mu, std) pairs of ``train``'s first trajectories (from ``spline_train.encode_dataset``)."""
     ev, dt, n = cfg["eval"], model.dt, model.steps_per_latent
     H = max(1, int(round(ev["horizon_s"] / dt)))
     idx = [i for i in range(len(heldout.names)) if heldout.lengths[i] >= n + 2][: ev["num_trajectories"]]
     metrics: dict[str, Any] = {}
-    plot: dict[str, Any] = {"dt": dt, "lo": np.asarray(model.norm.lo), "hi": np.asarray(model.norm.hi)}
+    plot: dict[str, Any] = {"dt": dt, "lo": np.asarray(model.norm.lo), "hi": np.asarray(model.norm.hi),
+                            "r_min": float(model.cfg["r_min"])}
     if idx:
         paths_fn = jax.jit(lambda r: _paths(model, r))
         res: dict[str, list] = {}
@@ -141,7 +141,7 @@ def phase_velocity_summary(latents: list, r_min: float, dt: float) -> dict[str, 
     """Sign and range of the phase velocity (rad per step and rad/s) over encoded trajectories."""
     d = []
     for mu, _ in latents:
-        phase, _ = S.cart_to_polar(jnp.asarray(mu[:, :2]), r_min)
+        phase, _ = splines.cart_to_polar(jnp.asarray(mu[:, :2]), r_min)
         d.append(np.diff(np.asarray(phase)))
     if not d:
         return {}
@@ -174,7 +174,7 @@ def latent_correlations(latents: list, data: TrajectorySet, model: SplineLatentM
     mus, qs = [], []
     for i, (mu, _) in enumerate(latents[:limit]):
         rel = data.rel[i, : data.lengths[i]]
-        win = SM.windows(rel, n).mean(1)[: mu.shape[0]]
+        win = spline_model.windows(rel, n).mean(1)[: mu.shape[0]]
         mus.append(mu)
         qs.append(win)
     if not mus:
@@ -197,7 +197,7 @@ def latent_correlations(latents: list, data: TrajectorySet, model: SplineLatentM
     r = np.sqrt(np.sum(mu[:, :2] ** 2, -1))
     dph = []
     for m_ in mus:
-        ph, _ = S.cart_to_polar(jnp.asarray(m_[:, :2]), r_min)
+        ph, _ = splines.cart_to_polar(jnp.asarray(m_[:, :2]), r_min)
         ph = np.asarray(ph)
         dph.append(np.concatenate([np.diff(ph)[:1], np.diff(ph)]))
     dph = np.concatenate(dph)

@@ -36,15 +36,14 @@ import numpy as np
 from stages.robot.constants import CONTROL_DT
 from stages.robot.representation import VEL_XY, YAW_RATE, AbsTrajectory, rel_to_abs
 from stages.robot.rotations import rot_z2
-from stages.vae import spline_model as SM
-from stages.vae import splines as S
+from stages.vae import spline_model, splines
 from stages.vae.api import Decoded, StartState
 
 
 @dataclass(frozen=True, eq=False)
 class SplineLatentModel:
     params: Any
-    norm: SM.MinMaxNorm
+    norm: spline_model.MinMaxNorm
     cfg: dict
     stats: dict  # dphase_mean, dphase_std, logr_mean, logr_std (floats)
     model_id: str = ""
@@ -69,47 +68,47 @@ class SplineLatentModel:
         return dataclasses.replace(self, filtered=filtered)
 
     def num_basis(self, latent_steps: int) -> int:
-        return S.num_knots(latent_steps, self.cfg["knots_per_15s"], 1.0 / self.dt) + 2
+        return splines.num_knots(latent_steps, self.cfg["knots_per_15s"], 1.0 / self.dt) + 2
 
     def basis(self, latent_steps: int) -> Any:
-        K = S.num_knots(latent_steps, self.cfg["knots_per_15s"], 1.0 / self.dt)
-        return jnp.asarray(S.basis_matrix(latent_steps, K, xp=np), jnp.float32)
+        K = splines.num_knots(latent_steps, self.cfg["knots_per_15s"], 1.0 / self.dt)
+        return jnp.asarray(splines.basis_matrix(latent_steps, K, xp=np), jnp.float32)
 
     def param_dim(self, horizon_steps: int) -> int:
         if horizon_steps < 1:
             raise ValueError(f"horizon_steps must be >= 1, got {horizon_steps}")
-        return S.packed_dim(self.num_basis(horizon_steps + 1), self.latent_dim)
+        return splines.packed_dim(self.num_basis(horizon_steps + 1), self.latent_dim)
 
     def horizon_steps(self, horizon_steps: int) -> int:
         return horizon_steps
 
-    def unpack(self, z: Any, latent_steps: int) -> S.SplineParams:
+    def unpack(self, z: Any, latent_steps: int) -> splines.SplineParams:
         s = self.stats
-        return S.unpack(jnp.asarray(z), self.num_basis(latent_steps), self.latent_dim,
+        return splines.unpack(jnp.asarray(z), self.num_basis(latent_steps), self.latent_dim,
                         s["dphase_mean"], s["dphase_std"], s["logr_mean"], s["logr_std"])
 
-    def pack(self, p: S.SplineParams) -> Any:
+    def pack(self, p: splines.SplineParams) -> Any:
         s = self.stats
-        return S.pack(p, s["dphase_mean"], s["dphase_std"], s["logr_mean"], s["logr_std"])
+        return splines.pack(p, s["dphase_mean"], s["dphase_std"], s["logr_mean"], s["logr_std"])
 
-    def latent_trajectory(self, z: Any, latent_steps: int) -> tuple[Any, S.SplineParams, Any]:
+    def latent_trajectory(self, z: Any, latent_steps: int) -> tuple[Any, splines.SplineParams, Any]:
         """z -> (tau [T_z, D_z], spline params, B [T_z, M])."""
         B = self.basis(latent_steps)
         p = self.unpack(z, latent_steps)
-        return S.reconstruct_latent_trajectory(B, p, self.cfg["r_min"]), p, B
+        return splines.reconstruct_latent_trajectory(B, p, self.cfg["r_min"]), p, B
 
     def decode(self, z: Any, start: StartState, horizon_steps: int) -> Decoded:
         """Pure JAX: z [param_dim(T)] -> Decoded over T steps after the current one (see module doc)."""
         T_z = horizon_steps + 1
         tau, p, B = self.latent_trajectory(z, T_z)
-        rel, logits = SM.decode_trajectory(self.params, self.cfg, self.norm, tau, self.alpha)
+        rel, logits = spline_model.decode_trajectory(self.params, self.cfg, self.norm, tau, self.alpha)
         start_rel = jnp.asarray(start.rel)
         yaw_now = jnp.asarray(start.base_rpy)[2]
         xy_now = jnp.asarray(start.base_pos)[:2]
         prev_yaw = yaw_now - self.dt * start_rel[YAW_RATE]
         prev_xy = xy_now - self.dt * rot_z2(yaw_now) @ start_rel[VEL_XY]
         traj = rel_to_abs(rel, prev_xy, prev_yaw, self.dt)
-        dphase, logr = S.polar_series(B, p)
+        dphase, logr = splines.polar_series(B, p)
         aux = {
             "dphase": dphase,
             "dphase_mean": jnp.float32(self.stats["dphase_mean"]),
@@ -124,7 +123,7 @@ class SplineLatentModel:
 
     def encode_latents(self, rel: Any) -> tuple[Any, Any]:
         """Encoder means and stds of the sliding windows of rel [T, 22] -> [T - N + 1, D_z] each."""
-        mu, logvar = SM.encode_windows(self.params, self.cfg, self.norm, jnp.asarray(rel))
+        mu, logvar = spline_model.encode_windows(self.params, self.cfg, self.norm, jnp.asarray(rel))
         return mu, jnp.exp(0.5 * logvar)
 
     def encode(self, rel_history: Any) -> Any:
@@ -137,13 +136,13 @@ class SplineLatentModel:
         T_z = mu.shape[0]
         if T_z < 2:
             raise ValueError(f"need at least {self.steps_per_latent + 1} steps to encode, got {jnp.shape(rel_history)[0]}")
-        p = S.fit_latent_trajectory(self.basis(T_z), mu, self.cfg["ridge_lambda"], self.cfg["r_min"])
+        p = splines.fit_latent_trajectory(self.basis(T_z), mu, self.cfg["ridge_lambda"], self.cfg["r_min"])
         return self.pack(p)
 
 
 def from_stored(stored: dict) -> SplineLatentModel:
     st = {k: float(np.asarray(stored["stats"][k])) for k in ("dphase_mean", "dphase_std", "logr_mean", "logr_std")}
-    norm = SM.MinMaxNorm(jnp.asarray(stored["norm"]["lo"]), jnp.asarray(stored["norm"]["hi"]))
+    norm = spline_model.MinMaxNorm(jnp.asarray(stored["norm"]["lo"]), jnp.asarray(stored["norm"]["hi"]))
     return SplineLatentModel(
         params=jax.tree.map(jnp.asarray, stored["params"]),
         norm=norm,

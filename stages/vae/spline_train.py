@@ -17,9 +17,7 @@ statistics of phase velocity and log radius the planner normalises with (thesis 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import jax
@@ -29,18 +27,20 @@ import optax
 
 from stages.config import require
 from stages.robot.representation import CONTACT, REL_DIM
-from stages.vae import spline_model as SM
-from stages.vae import splines as S
+from stages.vae import spline_model, splines
 from stages.vae.data import TrajectorySet, minmax_stats
 from stages.vae.losses import bce_logits, kl_std_normal, reparameterise
+from stages.vae.training import TrainResult, TrainState, fit, steady_seconds
 
 CURVE_KEYS = ("iteration", "total", "recon", "contact", "recon_spline", "contact_spline", "kl")
+#: The checkpoint key of the step count (iterations done).
+STEP_KEY = "iteration"
 
 
 def default_config() -> dict[str, Any]:
     return {
         "seed": 0,
-        "model": SM.default_model_config(),
+        "model": spline_model.default_model_config(),
         "data": {"num_trajectories": 0},
         "train": {
             "iterations": 14000,
@@ -74,33 +74,33 @@ def validate(cfg: dict) -> None:
     require(cfg["data"]["num_trajectories"] >= 0, "--num-trajectories must be >= 0 (0: all)")
 
 
-def make_norm(data: TrajectorySet) -> SM.MinMaxNorm:
+def make_norm(data: TrajectorySet) -> spline_model.MinMaxNorm:
     lo, hi = minmax_stats(data.steps()[:, :REL_DIM])
-    return SM.MinMaxNorm(jnp.asarray(lo), jnp.asarray(hi))
+    return spline_model.MinMaxNorm(jnp.asarray(lo), jnp.asarray(hi))
 
 
 def train_latent_steps(cfg: dict) -> int:
     return cfg["train"]["slice_steps"] - cfg["model"]["steps"] + 1
 
 
-def _step_terms(nc: Any, lg: Any, target: Any, norm: SM.MinMaxNorm) -> tuple[Any, Any]:
+def _step_terms(nc: Any, lg: Any, target: Any, norm: spline_model.MinMaxNorm) -> tuple[Any, Any]:
     """Per latent step: (recon, contact) [...], from outputs [..., N, 18/4] and windows [..., N, 22]."""
     recon = jnp.mean(jnp.sum((nc - norm.nc(target)) ** 2, -1), -1)
     contact = jnp.mean(jnp.sum(bce_logits(lg, target[..., CONTACT]), -1), -1)
     return recon, contact
 
 
-def batch_loss(params: Any, cfg: dict, norm: SM.MinMaxNorm, B: Any, rel: Any, key: Any) -> tuple[Any, dict]:
+def batch_loss(params: Any, cfg: dict, norm: spline_model.MinMaxNorm, B: Any, rel: Any, key: Any) -> tuple[Any, dict]:
     """rel [B, slice_steps, 22] physical, B the spline basis [T_z, M] -> (loss, unweighted terms)."""
     m, t = cfg["model"], cfg["train"]
-    win = SM.windows(rel, m["steps"])  # [B, T_z, N, 22]
-    mu, logvar = SM.encode_windows(params, m, norm, rel)
+    win = spline_model.windows(rel, m["steps"])  # [B, T_z, N, 22]
+    mu, logvar = spline_model.encode_windows(params, m, norm, rel)
     z = reparameterise(key, mu, logvar)
-    nc, lg = SM.decode_latents(params, m, z)
+    nc, lg = spline_model.decode_latents(params, m, z)
     recon, contact = _step_terms(nc, lg, win, norm)
-    p = S.fit_latent_trajectory(B, mu, m["ridge_lambda"], m["r_min"])
-    tau_hat = S.reconstruct_latent_trajectory(B, p, m["r_min"])
-    nc_s, lg_s = SM.decode_latents(params, m, tau_hat)
+    p = splines.fit_latent_trajectory(B, mu, m["ridge_lambda"], m["r_min"])
+    tau_hat = splines.reconstruct_latent_trajectory(B, p, m["r_min"])
+    nc_s, lg_s = spline_model.decode_latents(params, m, tau_hat)
     recon_s, contact_s = _step_terms(nc_s, lg_s, win, norm)
     kl = kl_std_normal(mu, logvar)
     terms = {"recon": recon.mean(), "contact": contact.mean(), "recon_spline": recon_s.mean(),
@@ -111,7 +111,7 @@ def batch_loss(params: Any, cfg: dict, norm: SM.MinMaxNorm, B: Any, rel: Any, ke
     return total, terms
 
 
-def make_chunk_fn(cfg: dict, norm: SM.MinMaxNorm, data: TrajectorySet, optimizer: optax.GradientTransformation) -> Callable:
+def make_chunk_fn(cfg: dict, norm: spline_model.MinMaxNorm, data: TrajectorySet, optimizer: optax.GradientTransformation) -> Callable:
     """Jitted (params, opt_state, it0, key) -> (params, opt_state, terms [chunk]) for ``train.chunk`` iterations."""
     t = cfg["train"]
     L = t["slice_steps"]
@@ -121,7 +121,7 @@ def make_chunk_fn(cfg: dict, norm: SM.MinMaxNorm, data: TrajectorySet, optimizer
     lengths = jnp.asarray(data.lengths, jnp.int32)
     rel_all = jnp.asarray(data.rel)
     T_z = train_latent_steps(cfg)
-    Bm = jnp.asarray(S.basis_matrix(T_z, S.num_knots(T_z, cfg["model"]["knots_per_15s"]), xp=np), jnp.float32)
+    Bm = jnp.asarray(splines.basis_matrix(T_z, splines.num_knots(T_z, cfg["model"]["knots_per_15s"]), xp=np), jnp.float32)
     offs = jnp.arange(L)
 
     def sample(key: Any) -> Any:
@@ -146,16 +146,6 @@ def make_chunk_fn(cfg: dict, norm: SM.MinMaxNorm, data: TrajectorySet, optimizer
     return chunk
 
 
-@dataclass
-class TrainResult:
-    params: Any
-    norm: SM.MinMaxNorm
-    curves: dict[str, list[float]]
-    iterations_done: int
-    done: bool
-    stats: dict[str, Any] = field(default_factory=dict)
-
-
 def train(
     cfg: dict,
     data: TrajectorySet,
@@ -165,71 +155,43 @@ def train(
     checkpoint: Callable[[dict], None] | None = None,
     time_budget_s: float | None = None,
 ) -> TrainResult:
-    """Train (or continue) the spline VAE. Iterations run in chunks of ``train.chunk`` (the last chunk
-    may run past ``train.iterations`` by less than a chunk; curves record the real iteration count)."""
+    """Train (or continue) the spline VAE; ``step`` counts iterations. Iterations run in chunks of
+    ``train.chunk`` (the last chunk may run past ``train.iterations`` by less than a chunk; curves record
+    the real iteration count). resume / progress / checkpoint / time_budget_s as in
+    :func:`stages.vae.ar_train.train`, per chunk."""
     validate(cfg)
     optimizer = optax.adam(cfg["train"]["lr"])
     k_init, k_train = jax.random.split(jax.random.PRNGKey(cfg["seed"]))
     if resume is None:
-        norm = make_norm(data)
-        params = SM.init_params(cfg["model"], k_init)
-        opt_state = optimizer.init(params)
-        it = 0
-        curves: dict[str, list[float]] = {k: [] for k in CURVE_KEYS}
+        state = TrainState.create(spline_model.init_params(cfg["model"], k_init), optimizer, make_norm(data), CURVE_KEYS)
     else:
-        norm = SM.MinMaxNorm(jnp.asarray(resume["norm"]["lo"]), jnp.asarray(resume["norm"]["hi"]))
-        params = jax.tree.map(jnp.asarray, resume["params"])
-        treedef = jax.tree.structure(optimizer.init(params))
-        opt_state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in resume["opt_state"]])
-        it = int(resume["iteration"])
-        curves = {k: list(map(float, resume["curves"][k])) for k in CURVE_KEYS}
-    chunk_fn = make_chunk_fn(cfg, norm, data, optimizer)
+        state = TrainState.restore(resume, optimizer, spline_model.MinMaxNorm, CURVE_KEYS, STEP_KEY)
+    chunk_fn = make_chunk_fn(cfg, state.norm, data, optimizer)
     total_it, chunk = cfg["train"]["iterations"], cfg["train"]["chunk"]
 
-    def state(i: int) -> dict:
-        return {
-            "params": jax.device_get(params),
-            "opt_state": [np.asarray(x) for x in jax.tree.leaves(opt_state)],
-            "iteration": i,
-            "curves": {k: np.asarray(v, np.float64) for k, v in curves.items()},
-            "norm": {"lo": np.asarray(norm.lo), "hi": np.asarray(norm.hi)},
-        }
-
-    t0 = last_ckpt = time.monotonic()
-    times: list[float] = []
-    while it < total_it:
-        tc = time.monotonic()
-        params, opt_state, terms = chunk_fn(params, opt_state, jnp.int32(it), k_train)
+    def one_chunk(st: TrainState) -> tuple[TrainState, dict]:
+        params, opt_state, terms = chunk_fn(st.params, st.opt_state, jnp.int32(st.step), k_train)
         terms = {k: float(np.mean(np.asarray(v))) for k, v in terms.items()}
-        it += chunk
-        curves["iteration"].append(float(it))
-        for k in CURVE_KEYS[1:]:
-            curves[k].append(terms[k])
-        times.append(time.monotonic() - tc)
-        if progress is not None:
-            progress(min(it, total_it), total_it, terms)
-        now = time.monotonic()
-        out_of_time = time_budget_s is not None and now - t0 >= time_budget_s and it < total_it
-        if checkpoint is not None and (now - last_ckpt >= cfg["checkpoint_every_s"] or out_of_time or it >= total_it):
-            checkpoint(state(it))
-            last_ckpt = now
-        if out_of_time:
-            break
-    steady = times[1:] if len(times) > 1 else times
-    stats: dict[str, Any] = {"iterations": it}
-    if steady:
-        sec = float(np.mean(steady)) / chunk
+        it = st.step + chunk
+        return st.advance(params, opt_state, it, {**terms, "iteration": float(it)}), terms
+
+    state, times = fit(state, total_it, one_chunk, step_key=STEP_KEY, checkpoint_every_s=cfg["checkpoint_every_s"],
+                       progress=progress, checkpoint=checkpoint, time_budget_s=time_budget_s)
+    stats: dict[str, Any] = {"iterations": state.step}
+    sec = steady_seconds(times)
+    if sec is not None:
+        sec /= chunk
         stats["iteration_s"] = sec
         stats["train_slices_per_s"] = cfg["train"]["batch_size"] / sec
         stats["train_windows_per_s"] = cfg["train"]["batch_size"] * train_latent_steps(cfg) / sec
-    return TrainResult(jax.device_get(params), norm, curves, it, it >= total_it, stats)
+    return TrainResult(jax.device_get(state.params), state.norm, state.curves, state.step, state.step >= total_it, stats)
 
 
-def encode_dataset(params: Any, cfg: dict, norm: SM.MinMaxNorm, data: TrajectorySet, limit: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+def encode_dataset(params: Any, cfg: dict, norm: spline_model.MinMaxNorm, data: TrajectorySet, limit: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     """Encoder (mu, std) latent trajectories [T_i - N + 1, D_z] of the first ``limit`` (0: all) trajectories."""
     m = cfg["model"] if "model" in cfg else cfg
     n = m["steps"]
-    enc = jax.jit(lambda r: SM.encode_windows(params, m, norm, r))
+    enc = jax.jit(lambda r: spline_model.encode_windows(params, m, norm, r))
     out = []
     count = len(data.names) if not limit else min(limit, len(data.names))
     for i in range(count):
@@ -246,7 +208,7 @@ def latent_statistics(latents: list[tuple[np.ndarray, np.ndarray]], r_min: float
     """z-score statistics of phase velocity (rad/step) and log radius over encoded trajectories."""
     dph, lr = [], []
     for mu, _ in latents:
-        phase, logr = S.cart_to_polar(jnp.asarray(mu[:, :2]), r_min)
+        phase, logr = splines.cart_to_polar(jnp.asarray(mu[:, :2]), r_min)
         dph.append(np.diff(np.asarray(phase)))
         lr.append(np.asarray(logr))
     dph_a, lr_a = np.concatenate(dph), np.concatenate(lr)
