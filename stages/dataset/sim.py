@@ -114,7 +114,7 @@ def make_simulator(backend: str, time_step: float) -> Simulator:
     if backend == "mujoco":
         return MujocoSim(time_step)
     if backend == "drake":
-        from stages.dataset.sim_drake import DrakeSim
+        from stages.dataset.sim_drake import DrakeSim  # imports pydrake: only for this backend
 
         return DrakeSim(time_step)
     raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")

@@ -13,7 +13,8 @@ ground half-space at z = 0. Contact parameters (documented here, used everywhere
 
 State conversion: Drake's floating base positions are (quaternion w x y z, position) and its velocities
 (world angular, world linear); :meth:`state` and :meth:`reset` use MuJoCo's convention (see
-:mod:`stages.dataset.dynamics`).
+:mod:`stages.dataset.dynamics`). This module imports pydrake; :func:`stages.dataset.sim.make_simulator`
+imports it only for the Drake backend.
 """
 
 from __future__ import annotations
@@ -21,6 +22,12 @@ from __future__ import annotations
 import logging
 
 import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, HalfSpace
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
 
 from stages.dataset.drake_model import FRICTION, go2_urdf_path
 from stages.dataset.sim import SimState
@@ -34,13 +41,6 @@ DISCRETE_APPROXIMATION = "lagged"
 
 class DrakeSim:
     def __init__(self, time_step: float = 0.001):
-        from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, HalfSpace
-        from pydrake.math import RigidTransform
-        from pydrake.multibody.parsing import Parser
-        from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig
-        from pydrake.systems.analysis import Simulator
-        from pydrake.systems.framework import DiagramBuilder
-
         self.time_step = time_step
         builder = DiagramBuilder()
         config = MultibodyPlantConfig(

@@ -93,11 +93,11 @@ def normalizer_from_tree(tree: dict[str, Any]) -> Any:
     # brax only here and in run(): stages.policy.store imports this module, and loading a policy for
     # inference must not import brax (which imports MJX)
     from brax.training import types
-    from brax.training.acme import running_statistics as rs
+    from brax.training.acme import running_statistics
 
     count = int(np.asarray(tree["count"]))
     as_f32 = lambda t: jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), dict(t))  # noqa: E731
-    return rs.RunningStatisticsState(
+    return running_statistics.RunningStatisticsState(
         mean=as_f32(tree["mean"]), std=as_f32(tree["std"]), summed_variance=as_f32(tree["summed_variance"]),
         count=types.UInt64(hi=count >> 32, lo=count & 0xFFFFFFFF), std_eps=float(np.asarray(tree["std_eps"])),
     )

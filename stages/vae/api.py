@@ -52,7 +52,7 @@ class Decoded(NamedTuple):
 
 
 class LatentModel(Protocol):
-    kind: str  # "autoregressive" or "spline"
+    kind: str  # a name of the registry stages.vae.kinds: "autoregressive" or "spline"
     dt: float
 
     def param_dim(self, horizon_steps: int) -> int:
