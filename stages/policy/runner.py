@@ -22,13 +22,14 @@ import dataclasses
 from functools import partial
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from stages.policy.model import body_id, is_position_actuated, runner_model
 from stages.policy.obs import policy_obs, robot_state
 from stages.policy.reference import Reference
 from stages.policy.rewards import tracking_errors
-from stages.robot import constants as C
+from stages.robot import constants
 from stages.robot.kinematics import feet_world_from_qpos
 from stages.robot.rotations import quat_to_matrix, quat_to_rpy
 
@@ -86,8 +87,6 @@ class Runner:
     Generator seeded with ``seed``."""
 
     def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0):
-        import mujoco
-
         self.policy = policy
         self.cfg = policy.config["env"]
         self.model = mj_model if mj_model is not None else runner_model(model, self.cfg)
@@ -96,7 +95,7 @@ class Runner:
         self._position = is_position_actuated(self.model)
         self._n_sub = int(round(self.cfg["ctrl_dt"] / self.cfg["sim_dt"]))
         self._dt = float(self.cfg["ctrl_dt"])
-        self._base = body_id(self.model, C.BASE_BODY)
+        self._base = body_id(self.model, constants.BASE_BODY)
         self._kp, self._kd = float(self.cfg["kp"]), float(self.cfg["kd"])
         self._pushes = pushes
         self._rng = np.random.default_rng(seed)
@@ -120,7 +119,7 @@ class Runner:
             qpos = np.concatenate([reference.base_pos[k], reference.base_quat[k], reference.joint_pos[k]])
             qvel = np.concatenate([reference.base_linvel[k], reference.base_angvel[k], reference.joint_vel[k]])
         self.data.qpos[:] = qpos
-        self.data.qvel[:] = np.zeros(C.NV) if qvel is None else qvel
+        self.data.qvel[:] = np.zeros(constants.NV) if qvel is None else qvel
         mj.mj_forward(self.model, self.data)
         self.set_reference(reference, k)
         self.steps = 0
@@ -178,18 +177,18 @@ class Runner:
             raise RuntimeError("call reset(reference) before step()")
         obs, robot = self._next if self._next is not None else self._obs()[:2]
         action = self.policy.act(obs)
-        targets = np.clip(C.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, C.JOINT_LOWER, C.JOINT_UPPER)
+        targets = np.clip(constants.DEFAULT_JOINT_POS + self.cfg["action_scale"] * action, constants.JOINT_LOWER, constants.JOINT_UPPER)
         force = self._push_force()
         self.data.xfrc_applied[self._base, :3] = force
         self._prev_feet = np.asarray(robot.feet_pos)
         self._prev_linvel_body = self._rot().T @ self.data.qvel[0:3]
-        act = C.ACTUATOR_TO_JOINT
+        act = constants.ACTUATOR_TO_JOINT
         for _ in range(self._n_sub):
             if self._position:
                 self.data.ctrl[:] = targets[act]
             else:
                 q, qd = self.data.qpos[7:19], self.data.qvel[6:18]
-                tau = np.clip(self._kp * (targets - q) - self._kd * qd, -C.TORQUE_LIMITS, C.TORQUE_LIMITS)
+                tau = np.clip(self._kp * (targets - q) - self._kd * qd, -constants.TORQUE_LIMITS, constants.TORQUE_LIMITS)
                 self.data.ctrl[:] = tau[act]
             self._mj.mj_step(self.model, self.data)
         self._last_action = np.asarray(action, dtype=np.float32)
