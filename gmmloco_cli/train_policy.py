@@ -8,23 +8,6 @@ import typer
 
 from gmmloco_cli.common import emit, hold, log, progress
 
-#: Ranges of numeric config keys that stages.policy.config.validate leaves open (stages.config.check_ranges).
-POLICY_RANGES: dict[str, str] = {
-    "seed": "int >= 0", "dataset.max_trajectories": "int >= 0",
-    "env.joint_frictionloss": ">= 0", "env.xy_err_clip": "> 0", "env.termination_height": ">= 0",
-    "env.contact_height": ">= 0", "env.kd": ">= 0",
-    **{f"env.obs_noise.{k}": ">= 0" for k in ("angvel", "joint_pos", "joint_vel", "gravity")},
-    **{f"env.init_noise.{k}": ">= 0" for k in ("pos_xy", "yaw_deg", "linvel", "angvel")},
-    "env.push.velocity": ">= 0", "randomization.com_offset": ">= 0", "randomization.base_mass_offset": ">= 0",
-    "randomization.joint_offset": ">= 0", "randomization.friction": ">= 0",
-    **{f"randomization.{k}": "> 0" for k in ("frictionloss_scale", "armature_scale", "mass_scale", "damping_scale",
-                                             "kp_scale", "kd_scale")},
-    **{f"rewards.sharpness.{k}": "> 0" for k in ("base_pos_xy", "base_pos_z", "base_linvel", "base_rot",
-                                                 "base_angvel", "feet_pos")},
-    "rewards.q_limit_margin": "(0, 1]", "rewards.q_vel_margin": "(0, 1]", "rewards.calf_default_weight": ">= 0",
-    "ppo.clipping_epsilon": "> 0", "ppo.entropy_cost": ">= 0", "ppo.max_grad_norm": "> 0",
-    "ppo.reward_scaling": "> 0", "ppo.num_timesteps": "int >= 1",
-}
 
 
 def train_policy(
@@ -63,7 +46,7 @@ def train_policy(
     cfg = C.resolve(base, config_file=config_file, sets=sets,
                     options={"ppo.num_timesteps": timesteps, "ppo.num_envs": num_envs, "seed": seed})
     PC.validate(cfg)
-    C.check_ranges(cfg, POLICY_RANGES)
+    PC.check_ranges(cfg)
     if resumed is not None:
         for key in ("network",):
             if cfg[key] != C.merge(PC.default_config(), resumed.config)[key]:

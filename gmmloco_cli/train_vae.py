@@ -14,21 +14,6 @@ import typer
 
 from gmmloco_cli.common import emit, hold, log, progress
 
-#: Allowed ranges of the numeric config keys of both VAE kinds (stages.config.check_ranges; keys a model
-#: lacks are skipped). The stages' own validate() adds the relations between keys.
-VAE_RANGES: dict[str, str] = {
-    "seed": "int >= 0", "checkpoint_every_s": "> 0", "data.num_trajectories": "int >= 0",
-    "stats.num_trajectories": "int >= 0",
-    "model.latent_dim": "int >= 1", "model.steps": "int >= 1", "model.encoder_hidden": "int >= 1",
-    "model.decoder_hidden": "int >= 1", "model.knots_per_15s": "> 0", "model.r_min": ">= 0",
-    "model.ridge_lambda": ">= 0", "model.filter_alpha": "(0, 1]",
-    "train.epochs": "int >= 1", "train.iterations": "int >= 1", "train.batch_size": "int >= 1",
-    "train.rollouts": "int >= 1", "train.lr_start": "> 0", "train.lr_end": "> 0", "train.lr": "> 0",
-    "train.beta": ">= 0", "train.alpha_contact": ">= 0", "train.alpha_spline": ">= 0", "train.chunk": "int >= 1",
-    "train.slice_steps": "int >= 2", "train.schedule": "[0, 1]",
-    "eval.num_trajectories": "int >= 1", "eval.horizon_s": "> 0", "eval.prior_rollouts": "int >= 1",
-    "eval.slip_rollouts": "int >= 1", "eval.slip_threshold_m": ">= 0",
-}
 
 
 def _plots_dir(out: Path, plots: Path | None) -> Path:
@@ -114,15 +99,12 @@ def train_vae(
     """Train a motion VAE on a dataset; writes the VAE artifact, PNG figures and metrics."""
     from stages import artifact, config
     from stages.errors import UsageError
-    from stages.vae import run as R
-    from stages.vae import store
+    from stages.vae import kinds, run, store
 
-    if model not in R.MODELS:
-        raise UsageError(f"--model must be one of {', '.join(R.MODELS)}, got {model!r}")
-    if model == "autoregressive" and iterations is not None:
-        raise UsageError("--iterations is for --model spline; the autoregressive model takes --epochs")
-    if model == "spline" and (epochs is not None or no_contact_context):
-        raise UsageError("--epochs and --no-contact-context are for --model autoregressive; spline takes --iterations")
+    kind = kinds.get(model)
+    kinds.check_options(model, [opt for opt, given in (("--iterations", iterations is not None),
+                                                       ("--epochs", epochs is not None),
+                                                       ("--no-contact-context", no_contact_context)) if given])
     config.check_option("--time-budget", time_budget, "> 0")
     config.check_option("--epochs", epochs, ">= 1")
     config.check_option("--iterations", iterations, ">= 1")
@@ -148,7 +130,7 @@ def train_vae(
     }
     dataset_sha = artifact.sha256_file(dataset)
     state = None
-    defaults = R.default_config(model)
+    defaults = kind.default_config()
     if resume:
         ck_cfg, state = store.read_checkpoint(ckpt)
         cfg = config.resolve(ck_cfg, config_file=config_file, sets=sets, options=options)
@@ -164,9 +146,8 @@ def train_vae(
         if ckpt.exists() and not force:
             raise UsageError(f"a checkpoint {ckpt} exists; pass --resume to continue it or --force to start over")
         cfg = config.resolve(defaults, config_file=config_file, sets=sets, options=options)
-    config.check_ranges(cfg, VAE_RANGES)
-    total = cfg["train"]["epochs"] if model == "autoregressive" else cfg["train"]["iterations"]
-    unit = "epoch" if model == "autoregressive" else "iteration"
+    run.check_ranges(cfg)
+    total, unit = kind.total_steps(cfg), kind.unit
 
     def save_ckpt(st: dict) -> None:
         store.write_checkpoint(ckpt, cfg, {**st, "dataset_sha256": dataset_sha, "model": model})
@@ -174,7 +155,7 @@ def train_vae(
     with progress() as prog:
         task = prog.task(f"train-vae {model}", total=total)
         if state is not None:
-            task.update(float(state.get("epoch", state.get("iteration", 0))))
+            task.update(float(state.get(unit, 0)))
 
         def on_progress(done: int, _total: int, terms: dict) -> None:
             info = " ".join(f"{k}={v:.4g}" for k, v in terms.items() if k in ("total", "recon", "contact", "kl",
@@ -184,7 +165,7 @@ def train_vae(
         resume_state = None
         if state is not None:
             resume_state = {k: v for k, v in state.items() if k not in ("dataset_sha256", "model")}
-        res = R.run(model, cfg, dataset, resume=resume_state, progress=on_progress, checkpoint=save_ckpt,
+        res = run.run(model, cfg, dataset, resume=resume_state, progress=on_progress, checkpoint=save_ckpt,
                     time_budget_s=time_budget)
     if not res.done:
         emit({"complete": False, "model": model, unit + "s_done": res.progress, unit + "s": total,
@@ -213,8 +194,7 @@ def eval_vae(
     """Recompute a stored VAE's evaluation metrics and figures (loss curves from the artifact)."""
     from stages import artifact, config
     from stages.errors import UsageError, clip
-    from stages.vae import run as R
-    from stages.vae import store
+    from stages.vae import kinds, run, store
 
     for s in set_eval:
         if not s.startswith("eval."):
@@ -226,14 +206,14 @@ def eval_vae(
         from stages.errors import ArtifactError
 
         raise ArtifactError(f"dataset {dataset} does not exist")
-    base = R.default_config(stored["model"])
+    base = kinds.get(stored["model"]).default_config()
     cfg = config.merge(base, stored["manifest"].config)
     cfg = config.resolve(cfg, sets=set_eval)
-    config.check_ranges(cfg, {k: v for k, v in VAE_RANGES.items() if k.startswith("eval.")})
+    run.check_ranges(cfg, eval_only=True)
     hold(artifact.output_lock(plots_dir / "metrics.json"))
-    out = R.Output(stored["model"], stored["model_config"], stored["params"], stored["norm"],
+    out = run.Output(stored["model"], stored["model_config"], stored["params"], stored["norm"],
                    {k: float(v) for k, v in stored["stats"].items()}, stored["curves"], True, 0)
-    metrics, plot = R.evaluate(out, cfg, dataset)
+    metrics, plot = run.evaluate(out, cfg, dataset)
     extra = _write_outputs(stored["model"], cfg, stored["curves"], plot, {**metrics, "model_id": stored["model_id"]},
                            plots_dir)
     emit({"vae": str(vae), "model": stored["model"], "model_id": stored["model_id"], **extra, "metrics": metrics},

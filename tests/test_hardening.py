@@ -400,8 +400,8 @@ def test_every_range_rule_rejects_a_value_outside_and_the_defaults_pass():
     """The sweep over the numeric config keys of gen-dataset, train-vae/eval-vae and train-policy."""
     import copy
 
-    from gmmloco_cli.train_policy import POLICY_RANGES
-    from gmmloco_cli.train_vae import VAE_RANGES
+    from stages.policy.config import CONFIG_RANGES as POLICY_RANGES
+    from stages.vae.run import CONFIG_RANGES as VAE_RANGES
     from stages.config import check_ranges
     from stages.dataset import generate
     from stages.dataset.defaults import default_config as dataset_defaults

@@ -165,7 +165,7 @@ def collision_points(d: Any, task: Task) -> tuple[Any, Any, Any]:
 
 def r_z_in_range(d, start, task, static):
     """Eq. 31: -(1/D) ||max(|z~| - z_max, 0)||^2 over the Cartesian latents."""
-    z_max = task.tol["z_max_spline"] if static.kind == "spline" else task.tol["z_max_autoregressive"]
+    z_max = task.tol[f"z_max_{static.kind}"]
     return -jnp.mean(jnp.maximum(jnp.abs(d.latents) - z_max, 0.0) ** 2)
 
 

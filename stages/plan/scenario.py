@@ -53,9 +53,10 @@ import numpy as np
 
 from stages.config import read_mapping_file
 from stages.errors import UsageError, clip
+from stages.vae.kinds import NAMES as KIND_NAMES
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
-VAE_KINDS = ("autoregressive", "spline")
+VAE_KINDS = KIND_NAMES
 
 _TOP = {"name", "description", "thesis", "horizon_s", "iterations", "vae", "start", "goals", "obstacles",
         "step_obstacles", "weights", "tolerances", "goal_distance", "collision", "algorithm", "mpc"}

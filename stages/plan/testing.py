@@ -16,9 +16,10 @@ import numpy as np
 from stages import artifact
 from stages.plan.start import standing_history
 from stages.robot.representation import CTX_DIM, REL_DIM, abs_to_rel
+from stages.vae import kinds
 
-TINY_AR = {"encoder_hidden": [32, 16], "decoder_hidden": [16, 32]}
-TINY_SPLINE = {"encoder_hidden": [32, 16], "decoder_hidden": [16, 32]}
+#: the "tiny" size of every kind's networks
+TINY = {"encoder_hidden": [32, 16], "decoder_hidden": [16, 32]}
 
 
 def _typical() -> tuple[np.ndarray, np.ndarray]:
@@ -32,13 +33,9 @@ def _typical() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _model_config(kind: str, size: str) -> dict:
-    if kind == "autoregressive":
-        from stages.vae.ar_model import default_model_config
-    else:
-        from stages.vae.spline_model import default_model_config
-    cfg = default_model_config()
+    cfg = kinds.get(kind).default_model_config()
     if size == "tiny":
-        cfg.update(TINY_AR if kind == "autoregressive" else TINY_SPLINE)
+        cfg.update(TINY)
     elif size != "thesis":
         raise ValueError(f"size must be 'thesis' or 'tiny', got {size!r}")
     return cfg
@@ -51,33 +48,24 @@ def untrained_stored(kind: str, *, seed: int = 0, size: str = "thesis") -> dict[
     cfg = _model_config(kind, size)
     key = jax.random.PRNGKey(seed)
     mean, std = _typical()
-    if kind == "autoregressive":
-        from stages.vae.ar_model import init_params
-
+    if kind == "autoregressive":  # a plausible normalisation and statistics of each kind's own form
         norm = {"mean": mean.astype(np.float32), "std": std.astype(np.float32)}
         stats: dict[str, Any] = {}
     elif kind == "spline":
-        from stages.vae.spline_model import init_params
-
         norm = {"lo": (mean[:REL_DIM] - 2 * std[:REL_DIM]).astype(np.float32),
                 "hi": (mean[:REL_DIM] + 2 * std[:REL_DIM]).astype(np.float32)}
         stats = {"dphase_mean": np.float32(0.25), "dphase_std": np.float32(0.05),
                  "logr_mean": np.float32(0.0), "logr_std": np.float32(0.5)}
     else:
         raise ValueError(f"kind must be 'autoregressive' or 'spline', got {kind!r}")
-    params = jax.tree.map(np.asarray, init_params(cfg, key))
+    params = jax.tree.map(np.asarray, kinds.get(kind).init_params(cfg, key))
     return {"model": kind, "model_config": cfg, "params": params, "norm": norm, "stats": stats,
             "curves": {}, "model_id": f"untrained-{kind}-{size}-{seed}", "manifest": None, "path": ""}
 
 
 def untrained_model(kind: str, *, seed: int = 0, size: str = "thesis") -> Any:
     """An untrained LatentModel (autoregressive or spline)."""
-    stored = untrained_stored(kind, seed=seed, size=size)
-    if kind == "autoregressive":
-        from stages.vae.ar_latent import from_stored
-    else:
-        from stages.vae.spline_latent import from_stored
-    return from_stored(stored)
+    return kinds.get(kind).latent_model(untrained_stored(kind, seed=seed, size=size))
 
 
 def write_untrained_vae(path: str | Path, kind: str, *, seed: int = 0, size: str = "tiny", force: bool = False) -> Path:

@@ -23,6 +23,7 @@ import copy
 import math
 from typing import Any
 
+from stages import config as stages_config
 from stages.config import require
 
 #: Reward terms of Eqs. 28-30 and their weights (Table A.8).
@@ -185,3 +186,27 @@ def steps_per_train_step(ppo: dict[str, Any]) -> int:
 def num_evals(ppo: dict[str, Any]) -> int:
     """Brax ``num_evals`` so that evaluations/checkpoints come about every ``eval_every`` env steps."""
     return max(2, math.ceil(ppo["num_timesteps"] / ppo["eval_every"]) + 1)
+
+
+#: Ranges of numeric config keys that stages.policy.config.validate leaves open (stages.config.check_ranges).
+CONFIG_RANGES: dict[str, str] = {
+    "seed": "int >= 0", "dataset.max_trajectories": "int >= 0",
+    "env.joint_frictionloss": ">= 0", "env.xy_err_clip": "> 0", "env.termination_height": ">= 0",
+    "env.contact_height": ">= 0", "env.kd": ">= 0",
+    **{f"env.obs_noise.{k}": ">= 0" for k in ("angvel", "joint_pos", "joint_vel", "gravity")},
+    **{f"env.init_noise.{k}": ">= 0" for k in ("pos_xy", "yaw_deg", "linvel", "angvel")},
+    "env.push.velocity": ">= 0", "randomization.com_offset": ">= 0", "randomization.base_mass_offset": ">= 0",
+    "randomization.joint_offset": ">= 0", "randomization.friction": ">= 0",
+    **{f"randomization.{k}": "> 0" for k in ("frictionloss_scale", "armature_scale", "mass_scale", "damping_scale",
+                                             "kp_scale", "kd_scale")},
+    **{f"rewards.sharpness.{k}": "> 0" for k in ("base_pos_xy", "base_pos_z", "base_linvel", "base_rot",
+                                                 "base_angvel", "feet_pos")},
+    "rewards.q_limit_margin": "(0, 1]", "rewards.q_vel_margin": "(0, 1]", "rewards.calf_default_weight": ">= 0",
+    "ppo.clipping_epsilon": "> 0", "ppo.entropy_cost": ">= 0", "ppo.max_grad_norm": "> 0",
+    "ppo.reward_scaling": "> 0", "ppo.num_timesteps": "int >= 1",
+}
+
+
+def check_ranges(cfg: dict) -> None:
+    """UsageError naming the key if a numeric key of a train-policy config is out of range."""
+    stages_config.check_ranges(cfg, CONFIG_RANGES)

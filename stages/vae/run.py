@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from stages import config
 from stages.errors import UsageError
 from stages.vae import kinds
 from stages.vae.data import TrajectorySet, load_split, pack_trajectories
@@ -105,3 +106,26 @@ def evaluate(out: Output, cfg: dict, dataset: str | Path, train: TrajectorySet |
     metrics, plot = kind.evaluate(lm, held, train, cfg)
     metrics["heldout_source"] = source
     return metrics, plot
+
+
+#: Allowed ranges of the numeric config keys of both VAE kinds (stages.config.check_ranges; keys a model
+#: lacks are skipped). The stages' own validate() adds the relations between keys.
+CONFIG_RANGES: dict[str, str] = {
+    "seed": "int >= 0", "checkpoint_every_s": "> 0", "data.num_trajectories": "int >= 0",
+    "stats.num_trajectories": "int >= 0",
+    "model.latent_dim": "int >= 1", "model.steps": "int >= 1", "model.encoder_hidden": "int >= 1",
+    "model.decoder_hidden": "int >= 1", "model.knots_per_15s": "> 0", "model.r_min": ">= 0",
+    "model.ridge_lambda": ">= 0", "model.filter_alpha": "(0, 1]",
+    "train.epochs": "int >= 1", "train.iterations": "int >= 1", "train.batch_size": "int >= 1",
+    "train.rollouts": "int >= 1", "train.lr_start": "> 0", "train.lr_end": "> 0", "train.lr": "> 0",
+    "train.beta": ">= 0", "train.alpha_contact": ">= 0", "train.alpha_spline": ">= 0", "train.chunk": "int >= 1",
+    "train.slice_steps": "int >= 2", "train.schedule": "[0, 1]",
+    "eval.num_trajectories": "int >= 1", "eval.horizon_s": "> 0", "eval.prior_rollouts": "int >= 1",
+    "eval.slip_rollouts": "int >= 1", "eval.slip_threshold_m": ">= 0",
+}
+
+
+def check_ranges(cfg: dict, *, eval_only: bool = False) -> None:
+    """UsageError naming the key if a numeric key of a train-vae / eval-vae config is out of range."""
+    rules = {k: v for k, v in CONFIG_RANGES.items() if k.startswith("eval.")} if eval_only else CONFIG_RANGES
+    config.check_ranges(cfg, rules)

@@ -28,8 +28,9 @@ import numpy as np
 
 from stages import artifact
 from stages.errors import ArtifactError, UsageError
+from stages.vae.kinds import NAMES
 
-MODELS = ("autoregressive", "spline")
+MODELS = NAMES  # the registry's kinds
 
 
 def _leaves_sorted(tree: Any, prefix: str = "") -> list[tuple[str, np.ndarray]]:
