@@ -217,18 +217,23 @@ def resolve(
     cfg = merge(defaults, load_file(config_file) if config_file else None)
     cfg = merge(cfg, parse_set(sets))
     if options:
-        given: Config = {}
-        for dotted, value in options.items():
-            if value is None:
-                continue
-            node = given
-            parts = dotted.split(".")
-            for part in parts[:-1]:
-                node = node.setdefault(part, {})
-            node[parts[-1]] = value
-        cfg = merge(cfg, given)
+        cfg = merge(cfg, nest(options))
     check_finite(cfg)
     return cfg
+
+
+def nest(options: Mapping[str, Any]) -> Config:
+    """Dotted keys to nested dicts, ``None`` values skipped: {"a.b": 1, "c": None} -> {"a": {"b": 1}}."""
+    given: Config = {}
+    for dotted, value in options.items():
+        if value is None:
+            continue
+        node = given
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return given
 
 
 def require(condition: bool, message: str) -> None:

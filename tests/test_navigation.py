@@ -97,7 +97,7 @@ def test_slalom_uses_it_and_bad_settings_are_refused():
     assert cfg["goal_distance"]["metric"] == "geodesic"
     task = build_task(sc, cfg, 100)
     assert task.goal_field.values.shape == (cfg["goal_distance"]["cells"],) * 2
-    for bad, msg in (("goal_distance.metric=manhattan", "goal_distance.metric must be one of euclidean, geodesic"),
+    for bad, msg in (("goal_distance.metric=manhattan", "goal_distance.metric must be one of euclidean, geodesic, auto"),
                      ("goal_distance.cells=3", "goal_distance.cells must be an integer in"),
                      ("goal_distance.blocked_cost=0.5", "blocked_cost >= 1")):
         with pytest.raises(UsageError, match=msg):

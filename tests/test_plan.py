@@ -163,3 +163,18 @@ def test_mpc_reference_alignment():
     np.testing.assert_array_equal(delay_mask(T, 0), [1, 0, 0, 0, 0, 0])
     np.testing.assert_array_equal(delay_mask(T, 2, valid), [1, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(delay_mask(T, 9, valid), [1, 1, 1, 1, 1, 0])
+
+
+def test_polish_climbs_to_the_optimum_and_never_gets_worse():
+    import jax.numpy as jnp
+
+    from stages.plan.planner import polish
+
+    c = jnp.array([1.0, -2.0, 0.5])
+    value = lambda z: -jnp.sum((z - c) ** 2)
+    z0 = jnp.array([[0.0, 0.0, 0.0], [1.0, -2.0, 0.5]])  # the second starts at the optimum
+    v0 = jax.vmap(value)(z0)
+    z, v = polish(value, z0, v0, steps=200, lr=0.05)
+    np.testing.assert_allclose(np.asarray(z[0]), np.asarray(c), atol=1e-2)
+    assert float(v[1]) == 0.0 and np.all(np.asarray(v) >= np.asarray(v0))
+    np.testing.assert_allclose(np.asarray(jax.vmap(value)(z)), np.asarray(v))  # the values are those of z

@@ -104,8 +104,9 @@ def test_save_load_gives_brax_identical_actions(trained):
     a_ours = policy.act(obs)
     assert a_ours.shape == (8, 12) and np.all(np.abs(a_ours) <= 1.0)
     np.testing.assert_allclose(a_ours, np.asarray(a_brax), atol=1e-6)  # float32, other op order
-    # reloading gives the very same function
-    np.testing.assert_array_equal(load_policy(out).act(obs[0]), a_ours[0])
+    # reloading gives the very same function (batched the same way: a single row may round differently)
+    np.testing.assert_array_equal(load_policy(out).act(obs), a_ours)
+    np.testing.assert_allclose(load_policy(out).act(obs[0]), a_ours[0], atol=1e-6)
     assert np.abs(a_ours).std() > 0
 
 

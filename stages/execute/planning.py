@@ -46,7 +46,8 @@ class MpcPlanner:
     whole replan (task, warm start, optimisation, results back on the host)."""
 
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
-                 warm_start: bool = False, warm_iterations: int = 10, warm_samples: int = 0, warm_std: float = 0.5):
+                 warm_start: bool = False, warm_iterations: int = 10, warm_samples: int = 0, warm_std: float = 0.5,
+                 warm_init: str = "encode"):
         self.model = model
         self.key = key
         self.scenario = scenario
@@ -57,6 +58,7 @@ class MpcPlanner:
         self.cold = cached_planner(model, spec)
         self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
         self.warm_std = float(warm_std)
+        self.warm_init_mode = warm_init
         warm_spec = dataclasses.replace(spec, iterations=int(warm_iterations),
                                         samples_per_component=int(warm_samples) or spec.samples_per_component)
         self.warm = cached_planner(model, warm_spec) if self.warm_start else None
@@ -95,11 +97,15 @@ class MpcPlanner:
         if not self.warm_start or prev is None:
             return None
         n = self.model.steps_per_latent
+        last = np.asarray(prev.best_z, np.float32).reshape(-1, self.model.latent_dim)
+        if self.warm_init_mode == "shift":  # drop the latents the elapsed steps used up, repeat the last one
+            k = min(int(round(request.elapsed / n)), last.shape[0])
+            mean = np.concatenate([last[k:], np.repeat(last[-1:], k, 0)]).reshape(-1)
+            return WarmStart(mean=mean.astype(np.float32), std=np.float32(self.warm_std))
         rel = np.asarray(prev.best_rel, np.float32)
         need = self._enc_windows * n
         idx = np.clip(int(request.elapsed) + np.arange(need), 0, rel.shape[0] - 1)
-        last = np.asarray(prev.best_z, np.float32).reshape(-1, self.model.latent_dim)[-1]
-        mean = self._encode(jnp.asarray(rel[idx]), jnp.asarray(request.start.context, jnp.float32), jnp.asarray(last))
+        mean = self._encode(jnp.asarray(rel[idx]), jnp.asarray(request.start.context, jnp.float32), jnp.asarray(last[-1]))
         return WarmStart(mean=np.asarray(mean, np.float32), std=np.float32(self.warm_std))
 
     # -- planning -------------------------------------------------------------------------------

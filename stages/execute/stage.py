@@ -30,6 +30,8 @@ Execute keys::
       warm_iterations: 10  # GMMVI iterations of a warm replan
       warm_samples: 0      # samples per component of a warm replan (0: the plan config's samples)
       warm_std: 0.5        # standard deviation of the warm component
+      warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
+      polish_steps: 0      # Adam steps refining every plan's final samples (the plan config's polish.steps)
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from stages.config import load_file, merge, parse_set, require
+from stages.config import load_file, merge, nest, parse_set, require
 from stages.errors import ArtifactError
 from stages.execute.mpc import MpcSettings, run_mpc
 from stages.execute.planning import MpcPlanner, cached_planner
@@ -83,6 +85,8 @@ def default_config() -> dict[str, Any]:
             "warm_iterations": 10,
             "warm_samples": 0,
             "warm_std": 0.5,
+            "warm_init": "encode",
+            "polish_steps": 0,
         },
     }
 
@@ -107,6 +111,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
     require(m["iterations"] >= 1 and m["warm_iterations"] >= 1, "mpc.iterations and mpc.warm_iterations must be >= 1")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
+    require(m["polish_steps"] >= 0, f"mpc.polish_steps must be >= 0, got {m['polish_steps']}")
+    require(m["warm_init"] in ("shift", "encode"), f"mpc.warm_init must be shift or encode, got {m['warm_init']!r}")
     require(m["warm_samples"] == 0 or m["warm_samples"] >= 2, f"mpc.warm_samples must be 0 (as cold) or >= 2, got {m['warm_samples']}")
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
@@ -123,7 +129,7 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     in MPC the execute keys mpc.horizon_s / mpc.iterations set the plan's horizon and iterations."""
     ex_file, pl_file = split_overrides(load_file(config_file) if config_file else {})
     ex_set, pl_set = split_overrides(parse_set(sets))
-    ex_opt, pl_opt = split_overrides(_nest(options or {}))
+    ex_opt, pl_opt = split_overrides(nest(options or {}))
     if mode is not None:
         ex_opt["mode"] = mode
     scen = {k: v for k, v in sc.mpc.items() if k in ("duration_s", "replan_steps")}
@@ -136,7 +142,8 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     kind = vae_kind(vae_choice(cfg, sc))
     plan_opts: dict[str, Any] = {}
     if cfg["mode"] == "mpc":
-        plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"]}
+        plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
+                     "polish": {"steps": cfg["mpc"]["polish_steps"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
         pcfg = merge(pcfg, part)
@@ -144,19 +151,6 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
         pcfg["weights"]["match_old_ref_abs"] = 0.0
     plan_stage.check_config(pcfg)
     return {"execute": cfg, "plan": pcfg}
-
-
-def _nest(options: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for dotted, value in options.items():
-        if value is None:
-            continue
-        node = out
-        parts = dotted.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
-    return out
 
 
 def vae_choice(cfg: dict[str, Any], sc: Scenario) -> str:
@@ -259,7 +253,7 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
     m = ex["mpc"]
     planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
                          warm_start=bool(m["warm_start"]), warm_iterations=int(m["warm_iterations"]),
-                         warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]))
+                         warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
     settings = mpc_settings(cfg, planner.horizon_steps)
     driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,

@@ -28,13 +28,33 @@ from stages.plan.obstacles import inside, make_obstacles
 
 #: plan-config section ``goal_distance`` (defaults).
 DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
-    "metric": "euclidean",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles)
+    "metric": "euclidean",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles) | auto (geodesic
+                            # when the scene has obstacles, else euclidean)
     "inflate": 0.25,  # m the obstacles grow by for the path (about the Go2's half width + margin)
     "cells": 128,  # grid cells per side (static: a change recompiles the planner)
     "margin": 1.5,  # m around the start, goals and obstacles that the grid covers
     "blocked_cost": 10.0,  # cost per metre inside an inflated obstacle, relative to free space
+    "wide_hole": 0.3,  # m: step obstacles at least this wide across count as obstacles (the feet cannot step
+                       # over them, so the path goes round); 0: holes never do
 }
-METRICS = ("euclidean", "geodesic")
+METRICS = ("euclidean", "geodesic", "auto")
+
+
+def blocking_shapes(scenario: Any, settings: dict) -> tuple[tuple, tuple]:
+    """(circles, rectangles) the path goes round: the obstacles and the step obstacles too wide to step
+    over (narrowest extent >= ``wide_hole``)."""
+    w = float(settings.get("wide_hole", 0.0))
+    circles, rects = tuple(scenario.circles), tuple(scenario.rectangles)
+    if w > 0:
+        circles += tuple(c for c in scenario.step_circles if 2 * c[1] >= w)
+        rects += tuple(r for r in scenario.step_rectangles if min(r[1]) >= w)
+    return circles, rects
+
+
+def uses_geodesic(settings: dict, scenario: Any) -> bool:
+    """Whether the end-goal rewards use the path distance for this scene (``auto``: when something blocks)."""
+    m = settings["metric"]
+    return m == "geodesic" or (m == "auto" and any(blocking_shapes(scenario, settings)))
 
 
 @struct.dataclass
@@ -113,12 +133,13 @@ def _cached(goal, circles, rects, lo, side, n, inflate, blocked_cost) -> np.ndar
 def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
     """The field for ``goal`` in a scenario's obstacles; the grid covers the scenario's start, all its
     goals and obstacles, so every goal of an MPC sequence gets the same grid (cached per goal)."""
-    if settings["metric"] != "geodesic" or goal is None:
+    if goal is None or not uses_geodesic(settings, scenario):
         return inactive_field()
     n = int(settings["cells"])
+    circles, rects = blocking_shapes(scenario, settings)
     points = [scenario.start_xy, goal, *scenario.goal_sequence, *(g for g in (scenario.goal_mid,) if g is not None)]
-    lo, side = grid_bounds(points, scenario.circles, scenario.rectangles, float(settings["margin"]))
-    values = _cached(tuple(map(float, goal)), scenario.circles, scenario.rectangles, tuple(map(float, lo)), side, n,
+    lo, side = grid_bounds(points, circles, rects, float(settings["margin"]))
+    values = _cached(tuple(map(float, goal)), circles, rects, tuple(map(float, lo)), side, n,
                      float(settings["inflate"]), float(settings["blocked_cost"]))
     f = np.float32
     return GoalField(values, lo.astype(f), f(side / (n - 1)), f(1.0))

@@ -64,6 +64,8 @@ class PlannerSpec:
     gmmvi: gmmvi.Config = gmmvi.Config()
     reward: RewardStatic = RewardStatic()
     progress_every: int = 0  # > 0: report (iteration, best log density) to the Planner's ``progress``
+    polish_steps: int = 0  # > 0: Adam steps on log p~ from each component's best final sample (ours)
+    polish_lr: float = 0.1
 
 
 class WarmStart(NamedTuple):
@@ -156,8 +158,13 @@ class Planner:
         comp_idx = jnp.argmax(vals, axis=1)
         comp_z = xs[jnp.arange(K), comp_idx]
         comp_reward = vals[jnp.arange(K), comp_idx]
-        best_k = jnp.argmax(comp_reward)
-        best_terms = jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms)
+        if sp.polish_steps > 0:
+            comp_z, comp_reward = polish(lambda z: ld(z)[0], comp_z, comp_reward, sp.polish_steps, sp.polish_lr)
+            best_k = jnp.argmax(comp_reward)
+            best_terms = ld(comp_z[best_k])[1]
+        else:
+            best_k = jnp.argmax(comp_reward)
+            best_terms = jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
@@ -214,6 +221,31 @@ class Planner:
         """Weighted reward terms of a batch of samples zs [B, D] (numpy dict of [B] arrays)."""
         s, t, _ = self._prepare(start, task, jnp.zeros(2, jnp.uint32))
         return jax.device_get(self._terms_fn(jnp.asarray(zs, jnp.float32), s, t))
+
+
+def polish(value: Any, zs: Any, values: Any, steps: int, lr: float) -> tuple[Any, Any]:
+    """Local refinement (ours): ``steps`` Adam steps of gradient ascent on ``value`` from each of zs [K, D]
+    (all K at once), keeping the best point each run has visited. GMMVI finds the basin; the final
+    samples are still a few hundred reward units below its optimum, which a few gradient steps recover at
+    the cost of K single samples per step. Returns (z [K, D], value [K]), never worse than the inputs."""
+    import optax
+
+    opt = optax.adam(lr)
+    grad = jax.vmap(jax.value_and_grad(value))
+
+    def body(carry, _):
+        z, state, best_z, best_v = carry
+        v, g = grad(z)
+        better = v > best_v
+        best_z = jnp.where(better[:, None], z, best_z)
+        best_v = jnp.where(better, v, best_v)
+        upd, state = opt.update(-g, state, z)
+        return (optax.apply_updates(z, upd), state, best_z, best_v), None
+
+    (z, _, best_z, best_v), _ = jax.lax.scan(body, (zs, opt.init(zs), zs, values), None, length=int(steps))
+    v = jax.vmap(value)(z)  # the last step's point too
+    better = v > best_v
+    return jnp.where(better[:, None], z, best_z), jnp.where(better, v, best_v)
 
 
 # ----------------------------------------------------------------------------------------------

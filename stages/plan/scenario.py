@@ -71,7 +71,7 @@ _RECT = {"center", "size", "yaw"}
 _BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
 _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
-_ALGORITHM = {"components", "samples", "gmmvi", "capacity"}
+_ALGORITHM = {"components", "samples", "gmmvi", "capacity", "polish"}
 _MPC = {"duration_s", "replan_steps"}  # both read by stages.execute.stage.resolve_config
 
 

@@ -90,6 +90,8 @@ def default_config() -> dict[str, Any]:
             "step_obs_rect_ells_expos": list(r.step_obs_rect_ells_expos),
             "step_obs_rect_ells_weights": list(r.step_obs_rect_ells_weights),
         },
+        # local refinement of the final samples (ours; stages.plan.planner.polish): Adam steps, 0 = off
+        "polish": {"steps": 0, "lr": 0.1},
         # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
         # them share one compiled planner
         "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
@@ -138,6 +140,8 @@ def check_config(cfg: dict[str, Any]) -> None:
         require(len(e) == len(w) and len(e) > 0 and all(int(v) == v and v > 0 and int(v) % 2 == 0 for v in e),
                 f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
         require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
+    require(isinstance(cfg["polish"]["steps"], int) and cfg["polish"]["steps"] >= 0 and cfg["polish"]["lr"] > 0,
+            "polish.steps must be an integer >= 0 and polish.lr > 0")
     for k, v in cfg["capacity"].items():
         require(isinstance(v, int) and 0 <= v <= 4096, f"capacity.{k} must be an integer in [0, 4096], got {v!r}")
     for k, v in cfg["tolerances"].items():
@@ -147,8 +151,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(gd["metric"] in METRICS, f"goal_distance.metric must be one of {', '.join(METRICS)}, got {gd['metric']!r}")
     require(isinstance(gd["cells"], int) and 8 <= gd["cells"] <= 1024,
             f"goal_distance.cells must be an integer in [8, 1024], got {gd['cells']!r}")
-    require(gd["inflate"] >= 0 and gd["margin"] >= 0 and gd["blocked_cost"] >= 1,
-            "goal_distance needs inflate >= 0, margin >= 0 and blocked_cost >= 1")
+    require(gd["inflate"] >= 0 and gd["margin"] >= 0 and gd["blocked_cost"] >= 1 and gd["wide_hole"] >= 0,
+            "goal_distance needs inflate >= 0, margin >= 0, blocked_cost >= 1 and wide_hole >= 0")
 
 
 def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
@@ -187,6 +191,8 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
             step_obs_rect_ells_weights=tuple(float(v) for v in c["step_obs_rect_ells_weights"]),
         ),
         progress_every=progress_every,
+        polish_steps=int(cfg["polish"]["steps"]),
+        polish_lr=float(cfg["polish"]["lr"]),
     )
 
 
