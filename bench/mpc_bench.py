@@ -2,11 +2,12 @@
 and the whole ``execute --mpc`` run.
 
     python bench/mpc_bench.py [--scenario slalom] [--duration 20] [--seed 0] [--parts planner,loop,execute]
-                              [--set mpc.warm_iterations=10 ...] [--out FILE.json]
+                              [--set mpc.replan_iterations=5 ...] [--out FILE.json]
 
-planner: one MPC run with warm-started replans; at every replan the same request is also planned cold
-(the thesis's 70 iterations from scratch), so both are timed on identical inputs and their best rewards
-(same task) compared. Reports p50/p95 seconds of each and the warm - cold reward difference.
+planner: one MPC run with the configured replans (mpc.replan_iterations, mpc.replan_samples,
+mpc.warm_start, polish.*); at every replan the same request is also planned as the thesis does (cold, 70
+iterations from scratch, no polish), so both are timed on identical inputs and their best rewards (same
+task) compared. Reports p50/p95 seconds of each and the configured - thesis reward difference.
 loop: the same scenario with a planner that answers every request instantly with a replayed plan: what
 the loop costs without planning (simulation + policy + reference conversions + logging), as control
 steps per second and a real-time factor; the profile of one replan cycle by phase.
@@ -54,22 +55,22 @@ def _setup(args, warm: bool | None):
 
 
 class ComparingPlanner:
-    """Plans every request warm (what the loop uses) and cold (for comparison)."""
+    """Plans every request as configured (what the loop uses) and as the thesis does (for comparison)."""
 
-    def __init__(self, warm_planner, cold_planner):
-        self.warm, self.cold = warm_planner, cold_planner
-        self.horizon_steps = warm_planner.horizon_steps
+    def __init__(self, planner, thesis_planner):
+        self.planner, self.thesis = planner, thesis_planner
+        self.horizon_steps = planner.horizon_steps
         self.rows = []
 
     def compile(self, start, goal):
-        return self.warm.compile(start, goal) + self.cold.compile(start, goal)
+        return self.planner.compile(start, goal) + self.thesis.compile(start, goal)
 
     def plan(self, request):
-        res_w, s_w, was_warm = self.warm.plan(request)
-        res_c, s_c, _ = self.cold.plan(request._replace(previous=None))
-        self.rows.append({"warm": was_warm, "warm_s": s_w, "cold_s": s_c, "warm_reward": float(res_w.best_reward),
-                          "cold_reward": float(res_c.best_reward)})
-        return res_w, s_w, was_warm
+        res, secs, was_warm = self.planner.plan(request)
+        res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
+        self.rows.append({"warm": was_warm, "s": secs, "thesis_s": s_t, "reward": float(res.best_reward),
+                          "thesis_reward": float(res_t.best_reward)})
+        return res, secs, was_warm
 
 
 def bench_planner(args) -> dict:
@@ -79,26 +80,29 @@ def bench_planner(args) -> dict:
     from stages.execute.planning import MpcPlanner
     from stages.execute.stage import mpc_settings
 
-    sc, cfg, inp = _setup(args, warm=True)
+    sc, cfg, inp = _setup(args, warm=None)
     ex, pcfg, m = cfg["execute"], cfg["plan"], cfg["execute"]["mpc"]
     key = jax.random.PRNGKey(int(ex["seed"]))
-    common = dict(replan_steps=int(m["replan_steps"]), warm_iterations=int(m["warm_iterations"]),
-                  warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]))
-    warm = MpcPlanner(inp.model, sc, pcfg, key=key, warm_start=True, **common)
-    cold = MpcPlanner(inp.model, sc, pcfg, key=key, warm_start=False, **common)
-    cp = ComparingPlanner(warm, cold)
+    planner = MpcPlanner(inp.model, sc, pcfg, key=key, replan_steps=int(m["replan_steps"]),
+                         replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
+                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
+    thesis_cfg = {**pcfg, "iterations": 70, "polish": {**pcfg["polish"], "steps": 0}}
+    thesis = MpcPlanner(inp.model, sc, thesis_cfg, key=key, replan_steps=int(m["replan_steps"]))
+    cp = ComparingPlanner(planner, thesis)
     t0 = time.perf_counter()
-    out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, warm.horizon_steps), ex, joint_pos0=inp.joint_pos0)
-    rows = cp.rows[1:]  # the first plan is cold in both
-    diff = [r["warm_reward"] - r["cold_reward"] for r in rows]
-    return {"scenario": sc.name, "duration_s": ex["duration_s"], "cold_iterations": pcfg["iterations"],
-            "samples": pcfg["samples"], "components": pcfg["components"], "warm_iterations": m["warm_iterations"],
-            "warm_samples": m["warm_samples"] or pcfg["samples"], "replans": len(rows),
-            "first_plan_s": cp.rows[0]["cold_s"], "warm": _pct([r["warm_s"] for r in rows]),
-            "cold": _pct([r["cold_s"] for r in rows]),
-            "reward_warm_minus_cold": {"mean": float(np.mean(diff)) if diff else None,
-                                       "median": float(np.median(diff)) if diff else None,
-                                       "warm_better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
+    out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, planner.horizon_steps), ex, joint_pos0=inp.joint_pos0)
+    rows = cp.rows[1:]  # the first plans
+    diff = [r["reward"] - r["thesis_reward"] for r in rows]
+    return {"scenario": sc.name, "duration_s": ex["duration_s"], "first_iterations": pcfg["iterations"],
+            "samples": pcfg["samples"], "components": pcfg["components"],
+            "replan_iterations": m["replan_iterations"] or pcfg["iterations"],
+            "replan_samples": m["replan_samples"] or pcfg["samples"], "warm_start": m["warm_start"],
+            "polish": pcfg["polish"], "replans": len(rows),
+            "first_plan_s": cp.rows[0]["s"], "replan": _pct([r["s"] for r in rows]),
+            "thesis_replan": _pct([r["thesis_s"] for r in rows]),
+            "reward_minus_thesis": {"mean": float(np.mean(diff)) if diff else None,
+                                    "median": float(np.median(diff)) if diff else None,
+                                    "better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
             "rollout_goals_visited": out.metrics["goals_visited"], "rollout_fell": out.metrics["fell"],
             "wall_s": time.perf_counter() - t0}
 

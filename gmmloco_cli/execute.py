@@ -101,7 +101,8 @@ def execute(
         m = ex["mpc"]
         delay_text = m["delay_mode"] if m["delay_mode"] != "fixed" else f"{m['delay']} steps"
         log(f"execute --mpc: {sc.name}, {inputs.vae_label}, horizon {pcfg['horizon_s']} s, {pcfg['iterations']} iterations"
-            f"{', warm replans ' + str(m['warm_iterations']) if m['warm_start'] else ''}, delay {delay_text}, "
+            f" (replans {m['replan_iterations'] or pcfg['iterations']}{', warm' if m['warm_start'] else ''}"
+            f"{', polish ' + str(pcfg['polish']['steps']) if pcfg['polish']['steps'] else ''}), delay {delay_text}, "
             f"match-old-ref {'on' if m['match_old_ref'] else 'off'} (compiling the planner once)")
     elif inputs.plan is None:
         log(f"execute: planning {sc.name} ({pcfg['horizon_s']} s, {pcfg['iterations']} iterations) with {inputs.vae_label}")

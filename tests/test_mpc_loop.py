@@ -194,3 +194,49 @@ def test_realtime_driver_applies_plans_when_they_are_ready(plan_s, expected_dela
     assert driver.late_steps == 0
     if plan_s > 1.0:  # longer than the replan period: the next optimisation starts at once, a slot was missed
         assert state.replans[1].step == state.replans[0].active_step and state.missed >= 1
+
+
+def test_mpc_planner_plans_first_with_the_thesis_budget_and_replans_with_its_own(monkeypatch):
+    """MpcPlanner: the first plan with the plan config's iterations/samples, every later replan with
+    mpc.replan_iterations/replan_samples, warm (a WarmStart) only with warm_start and a model that
+    encodes."""
+    from stages.execute import planning
+    from stages.execute.mpc import PlanRequest
+    from stages.plan.stage import default_config
+
+    made = {}
+
+    class SpecPlanner:
+        def __init__(self, spec):
+            self.spec, self.dim, self.calls = spec, 8, []
+
+        def plan(self, start, task, key, warm=None):
+            self.calls.append(warm)
+            return SimpleNamespace(best_z=np.zeros(8), best_rel=np.zeros((T, 22))), 0.0
+
+    def fake_cached(model, spec):
+        return made.setdefault((spec.iterations, spec.samples_per_component), SpecPlanner(spec))
+
+    monkeypatch.setattr(planning, "cached_planner", fake_cached)
+    monkeypatch.setattr(planning, "build_task", lambda sc, cfg, T: "task")
+    model = SimpleNamespace(kind="autoregressive", dt=0.02, latent_dim=4, steps_per_latent=25,
+                            num_latents=lambda T: 2, encode=lambda rel, context: np.zeros(4, np.float32))
+    cfg = {**default_config(), "iterations": 70, "samples": 50, "horizon_s": 2.0}
+    first = PlanRequest(SimpleNamespace(context=np.zeros(3)), None, None, None, 0, None, 0)
+    later = first._replace(previous=SimpleNamespace(best_z=np.zeros(8), best_rel=np.zeros((T, 22))), elapsed=50)
+    for warm_start in (False, True):
+        made.clear()
+        p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                                replan_iterations=5, replan_samples=20, warm_start=warm_start)
+        p._encode = lambda rel, ctx, last: np.zeros(8, np.float32)
+        _, _, w0 = p.plan(first)
+        _, _, w1 = p.plan(later)
+        assert set(made) == {(70, 50), (5, 20)} and not w0 and w1 == warm_start
+        assert made[(70, 50)].calls == [None] and len(made[(5, 20)].calls) == 1
+        assert (made[(5, 20)].calls[0] is not None) == warm_start
+    # a model without an encoder replans cold even with warm_start
+    made.clear()
+    plain = SimpleNamespace(kind="spline", dt=0.02)
+    p = planning.MpcPlanner(plain, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                            replan_iterations=5, replan_samples=20, warm_start=True)
+    assert p.plan(later)[2] is False and made[(5, 20)].calls == [None]

@@ -1,16 +1,18 @@
 """The planner as the MPC loop uses it: one compiled :class:`Planner` per setting, tasks cached per goal,
-and warm-started replans.
+replans with their own budget, and warm starts.
+
+The first plan of a run is cold with the plan config's ``iterations`` (the thesis's 70). Every later
+replan runs ``replan_iterations`` GMMVI iterations with ``replan_samples`` samples per component (0:
+as the first plan), from the prior (cold) or, with ``warm_start``, from the plan being executed.
 
 Warm start (ours; sampling MPC such as MPPI or DIAL-MPC shifts its last solution the same way): a
 replan that starts ``elapsed`` control steps after the plan being executed begins the GMM from that
-plan moved to the new start. The rest of the old plan (its steps elapsed.. on) is encoded with the
-autoregressive VAE's encoder from the *new* start's context into the first latents; the latents past
-the old plan's end repeat its last latent. That vector is the mean of component 0, whose standard
-deviation is ``warm_std`` (wider than the final GMM's); the other components are drawn from the
-prior as in a cold start, so the optimisation can still leave the old solution. A warm replan runs
-``warm_iterations`` GMMVI iterations instead of ``iterations``, with ``warm_samples`` samples per
-component (0: as many as a cold plan). The first plan is always cold, as is
-every plan of a model without an encoder.
+plan moved to the new start. ``warm_init`` encode: the rest of the old plan (its steps elapsed.. on) is
+encoded with the autoregressive VAE's encoder from the *new* start's context into the first latents;
+the latents past the old plan's end repeat its last latent. ``shift``: the old latents, the used-up
+ones dropped. That vector is the mean of component 0, whose standard deviation is ``warm_std`` (wider
+than the final GMM's); the other components are drawn from the prior as in a cold start, so the
+optimisation can still leave the old solution. A model without an encoder always plans cold.
 """
 
 from __future__ import annotations
@@ -46,8 +48,8 @@ class MpcPlanner:
     whole replan (task, warm start, optimisation, results back on the host)."""
 
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
-                 warm_start: bool = False, warm_iterations: int = 10, warm_samples: int = 0, warm_std: float = 0.5,
-                 warm_init: str = "encode"):
+                 replan_iterations: int = 0, replan_samples: int = 0, warm_start: bool = False,
+                 warm_std: float = 0.5, warm_init: str = "encode"):
         self.model = model
         self.key = key
         self.scenario = scenario
@@ -55,13 +57,13 @@ class MpcPlanner:
         T = horizon_steps(plan_cfg, model.dt)
         self.horizon_steps = T
         spec = planner_spec(plan_cfg, model.kind, T)
-        self.cold = cached_planner(model, spec)
+        self.first = cached_planner(model, spec)
         self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
         self.warm_std = float(warm_std)
         self.warm_init_mode = warm_init
-        warm_spec = dataclasses.replace(spec, iterations=int(warm_iterations),
-                                        samples_per_component=int(warm_samples) or spec.samples_per_component)
-        self.warm = cached_planner(model, warm_spec) if self.warm_start else None
+        replan_spec = dataclasses.replace(spec, iterations=int(replan_iterations) or spec.iterations,
+                                          samples_per_component=int(replan_samples) or spec.samples_per_component)
+        self.replan = cached_planner(model, replan_spec)
         if self.warm_start:
             n = model.steps_per_latent
             self._enc_windows = max(0, (T - int(replan_steps)) // n)
@@ -111,12 +113,14 @@ class MpcPlanner:
     # -- planning -------------------------------------------------------------------------------
 
     def compile(self, start: StartState, goal: Any) -> float:
-        """Compile the cold (and warm) planner before the timed loop; returns the seconds it took."""
+        """Compile the first-plan and replan planners before the timed loop; returns the seconds it took."""
         task, key = self.task(goal), self.key
-        secs = self.cold.compile(start, task, key)
-        if self.warm is not None:
-            dummy = WarmStart(np.zeros(self.warm.dim, np.float32), np.float32(self.warm_std))
-            secs += self.warm.compile(start, task, key, warm=dummy)
+        secs = self.first.compile(start, task, key)
+        if not self.warm_start:
+            secs += self.replan.compile(start, task, key) if self.replan is not self.first else 0.0
+        else:
+            dummy = WarmStart(np.zeros(self.replan.dim, np.float32), np.float32(self.warm_std))
+            secs += self.replan.compile(start, task, key, warm=dummy)
             t0 = time.perf_counter()
             self._encode(jnp.zeros((self._enc_windows * self.model.steps_per_latent, 22), jnp.float32),
                          jnp.asarray(start.context, jnp.float32), jnp.zeros(self.model.latent_dim, jnp.float32))
@@ -128,8 +132,10 @@ class MpcPlanner:
         t0 = time.perf_counter()
         task = self.task(request.goal, request.old_ref, request.old_mask)
         warm = self.warm_init(request)
-        if warm is None:
-            res, _ = self.cold.plan(request.start, task, key)
+        if request.previous is None:
+            res, _ = self.first.plan(request.start, task, key)
+        elif warm is None:
+            res, _ = self.replan.plan(request.start, task, key)
         else:
-            res, _ = self.warm.plan(request.start, task, key, warm=warm)
+            res, _ = self.replan.plan(request.start, task, key, warm=warm)
         return res, time.perf_counter() - t0, warm is not None

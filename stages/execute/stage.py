@@ -21,17 +21,17 @@ Execute keys::
     mpc:
       horizon_s: 2.0       # planning horizon of every replan
       replan_steps: 50     # control steps between replans (the scenario's mpc.replan_steps)
-      iterations: 70       # GMMVI iterations of a cold plan
+      iterations: 70       # GMMVI iterations of the first plan (cold, thesis 70)
+      replan_iterations: 5 # GMMVI iterations of every later replan (0: as iterations)
+      replan_samples: 20   # samples per component of a replan (0: the plan config's samples)
       delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed
       delay_mode: fixed    # fixed | auto (the measured planning time) | realtime (wall-clock simulation)
       match_old_ref: true  # the match-old-reference reward (3.4.6)
       replan_on_goal: false
-      warm_start: true     # replans start from the previous plan (stages.execute.planning)
-      warm_iterations: 10  # GMMVI iterations of a warm replan
-      warm_samples: 0      # samples per component of a warm replan (0: the plan config's samples)
+      warm_start: false    # replans start from the previous plan (stages.execute.planning)
       warm_std: 0.5        # standard deviation of the warm component
       warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
-      polish_steps: 0      # Adam steps refining every plan's final samples (the plan config's polish.steps)
+      polish_steps: 100    # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
 """
 
 from __future__ import annotations
@@ -81,12 +81,12 @@ def default_config() -> dict[str, Any]:
             "delay_mode": "fixed",
             "match_old_ref": True,
             "replan_on_goal": False,
+            "replan_iterations": 5,
+            "replan_samples": 20,
             "warm_start": False,
-            "warm_iterations": 10,
-            "warm_samples": 0,
             "warm_std": 0.5,
             "warm_init": "encode",
-            "polish_steps": 0,
+            "polish_steps": 100,
         },
     }
 
@@ -109,11 +109,14 @@ def check_config(cfg: dict[str, Any]) -> None:
     m = cfg["mpc"]
     require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
-    require(m["iterations"] >= 1 and m["warm_iterations"] >= 1, "mpc.iterations and mpc.warm_iterations must be >= 1")
+    require(m["iterations"] >= 1 and m["replan_iterations"] >= 0,
+            "mpc.iterations must be >= 1 and mpc.replan_iterations >= 0 (0: as iterations)")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
-    require(m["polish_steps"] >= 0, f"mpc.polish_steps must be >= 0, got {m['polish_steps']}")
+    require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
+            f"mpc.polish_steps must be an integer >= 0, got {m['polish_steps']!r}")
     require(m["warm_init"] in ("shift", "encode"), f"mpc.warm_init must be shift or encode, got {m['warm_init']!r}")
-    require(m["warm_samples"] == 0 or m["warm_samples"] >= 2, f"mpc.warm_samples must be 0 (as cold) or >= 2, got {m['warm_samples']}")
+    require(m["replan_samples"] == 0 or m["replan_samples"] >= 2,
+            f"mpc.replan_samples must be 0 (the plan's samples) or >= 2, got {m['replan_samples']}")
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
@@ -126,7 +129,8 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
                    sets: list[str] | None = None, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """defaults <- scenario <- config file <- --set <- options (dotted keys, None skipped) for both
     configs. The plan config takes the scenario's settings for the kind of the VAE the run plans with;
-    in MPC the execute keys mpc.horizon_s / mpc.iterations set the plan's horizon and iterations."""
+    in MPC the execute keys mpc.horizon_s / mpc.iterations / mpc.polish_steps set the plan's horizon_s,
+    iterations and polish.steps."""
     ex_file, pl_file = split_overrides(load_file(config_file) if config_file else {})
     ex_set, pl_set = split_overrides(parse_set(sets))
     ex_opt, pl_opt = split_overrides(nest(options or {}))
@@ -252,8 +256,8 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
         return out
     m = ex["mpc"]
     planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
-                         warm_start=bool(m["warm_start"]), warm_iterations=int(m["warm_iterations"]),
-                         warm_samples=int(m["warm_samples"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
+                         replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
+                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
     settings = mpc_settings(cfg, planner.horizon_steps)
     driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,

@@ -66,6 +66,7 @@ class PlannerSpec:
     progress_every: int = 0  # > 0: report (iteration, best log density) to the Planner's ``progress``
     polish_steps: int = 0  # > 0: Adam steps on log p~ from each component's best final sample (ours)
     polish_lr: float = 0.1
+    polish_components: int = 0  # polish only the best this many components (0: all K)
 
 
 class WarmStart(NamedTuple):
@@ -159,7 +160,10 @@ class Planner:
         comp_z = xs[jnp.arange(K), comp_idx]
         comp_reward = vals[jnp.arange(K), comp_idx]
         if sp.polish_steps > 0:
-            comp_z, comp_reward = polish(lambda z: ld(z)[0], comp_z, comp_reward, sp.polish_steps, sp.polish_lr)
+            m = K if sp.polish_components <= 0 else min(int(sp.polish_components), K)
+            top = jnp.argsort(-comp_reward)[:m]
+            z_top, r_top = polish(lambda z: ld(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
+            comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
             best_k = jnp.argmax(comp_reward)
             best_terms = ld(comp_z[best_k])[1]
         else:

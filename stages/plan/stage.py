@@ -91,7 +91,7 @@ def default_config() -> dict[str, Any]:
             "step_obs_rect_ells_weights": list(r.step_obs_rect_ells_weights),
         },
         # local refinement of the final samples (ours; stages.plan.planner.polish): Adam steps, 0 = off
-        "polish": {"steps": 0, "lr": 0.1},
+        "polish": {"steps": 0, "lr": 0.1, "components": 0},
         # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
         # them share one compiled planner
         "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
@@ -140,8 +140,10 @@ def check_config(cfg: dict[str, Any]) -> None:
         require(len(e) == len(w) and len(e) > 0 and all(int(v) == v and v > 0 and int(v) % 2 == 0 for v in e),
                 f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
         require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
-    require(isinstance(cfg["polish"]["steps"], int) and cfg["polish"]["steps"] >= 0 and cfg["polish"]["lr"] > 0,
-            "polish.steps must be an integer >= 0 and polish.lr > 0")
+    po = cfg["polish"]
+    require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
+            and isinstance(po["components"], int) and po["components"] >= 0,
+            "polish.steps and polish.components must be integers >= 0 and polish.lr > 0")
     for k, v in cfg["capacity"].items():
         require(isinstance(v, int) and 0 <= v <= 4096, f"capacity.{k} must be an integer in [0, 4096], got {v!r}")
     for k, v in cfg["tolerances"].items():
@@ -193,6 +195,7 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         progress_every=progress_every,
         polish_steps=int(cfg["polish"]["steps"]),
         polish_lr=float(cfg["polish"]["lr"]),
+        polish_components=int(cfg["polish"]["components"]),
     )
 
 
