@@ -3,7 +3,8 @@ replans with their own budget, and warm starts.
 
 The first plan of a run is cold with the plan config's ``iterations`` (the thesis's 70). Every later
 replan runs ``replan_iterations`` GMMVI iterations with ``replan_samples`` samples per component (0:
-as the first plan), from the prior (cold) or, with ``warm_start``, from the plan being executed.
+as the first plan; never more than the first plan's), from the prior (cold) or, with ``warm_start``,
+from the plan being executed.
 
 Warm start (ours; sampling MPC such as MPPI or DIAL-MPC shifts its last solution the same way): a
 replan that starts ``elapsed`` control steps after the plan being executed begins the GMM from that
@@ -61,8 +62,10 @@ class MpcPlanner:
         self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
         self.warm_std = float(warm_std)
         self.warm_init_mode = warm_init
-        replan_spec = dataclasses.replace(spec, iterations=int(replan_iterations) or spec.iterations,
-                                          samples_per_component=int(replan_samples) or spec.samples_per_component)
+        # a replan never gets more than the first plan (--iterations 3 makes every plan short)
+        replan_spec = dataclasses.replace(
+            spec, iterations=min(int(replan_iterations) or spec.iterations, spec.iterations),
+            samples_per_component=min(int(replan_samples) or spec.samples_per_component, spec.samples_per_component))
         self.replan = cached_planner(model, replan_spec)
         if self.warm_start:
             n = model.steps_per_latent
