@@ -56,3 +56,13 @@ def synthetic_dataset(tmp_path_factory):
     from tests.synthetic import write_synthetic_dataset
 
     return write_synthetic_dataset(tmp_path_factory.mktemp("data") / "synthetic.h5")
+
+
+#: the longest test files (minutes on a 2-core CPU), started first so that `-n 2 --dist loadfile`
+#: does not leave one of them to run alone at the end
+_LONG_FIRST = ("test_examples.py", "test_policy_train.py", "test_eval_runner.py", "test_dataset_gen.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(_LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order

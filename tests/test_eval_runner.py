@@ -24,7 +24,7 @@ def compile_cache(tmp_path, monkeypatch):
     return d
 
 
-@pytest.mark.slow
+@pytest.mark.full  # ~3 min on 2 cores (a Ray instance and four worker processes)
 @pytest.mark.filterwarnings("ignore:os.fork")  # Ray starts its processes from this (JAX-loaded) process
 def test_tiny_eval_with_local_workers_and_with_ray(run_cli, tmp_path, compile_cache):
     missing = [p.name for p in (ART / "policy.h5", ART / "vae-ar-nocontact.h5") if not p.exists()]

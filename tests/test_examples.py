@@ -9,7 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
+@pytest.mark.full  # ~8 min on 2 cores (train-policy's MJX compile); the stages' own tests cover each step
 def test_pipeline_script(tmp_path):
     proc = subprocess.run(["bash", str(ROOT / "examples" / "pipeline.sh"), str(tmp_path)], capture_output=True, text=True,
                           timeout=1500, env={**os.environ})

@@ -17,6 +17,9 @@ import yaml
 
 from stages import artifact
 
+#: ~7 min on 2 cores: two train-policy runs, each compiling the MJX training step
+pytestmark = pytest.mark.full
+
 TINY = {
     "env": {
         "episode_length": 50,
