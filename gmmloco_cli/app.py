@@ -24,6 +24,7 @@ from rich.text import Text
 
 from gmmloco_cli.common import STATE, command_resources, err_console
 from stages import __version__
+from stages.compile_cache import use_compile_cache
 from stages.errors import GmmlocoError, disk_full, is_disk_full
 
 app = typer.Typer(
@@ -150,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
     if argv is None:  # the console script (not in-process calls such as the tests')
         _watch_interrupts()
+    use_compile_cache()  # compiled planners/policies are kept on disk for the next run (stages.compile_cache)
     try:
         with command_resources():  # output locks held by the command are released here, also on errors
             result = app(args=args, prog_name="gmmloco", standalone_mode=False)

@@ -178,8 +178,11 @@ def test_replan_on_goal(run_cli, tmp_path):
     steps = {}
     for flag in ([], ["--replan-on-goal"]):
         out = tmp_path / f"r{len(flag)}.h5"
+        # replans with the first plan's samples and no polish: one compiled planner (the defaults are
+        # test_execute_mpc_end_to_end's)
         code, stdout, err = run_cli("-q", "execute", "--mpc", "--scenario", sc, "--duration", "1.5", "--iterations", "2",
-                                    "--delay", "7", "--policy", POLICY, "--vae", VAE_NC, "--out", out, "--json", *flag)
+                                    "--delay", "7", "--policy", POLICY, "--vae", VAE_NC, "--out", out, "--json",
+                                    "--set", "mpc.replan_samples=0", "--set", "mpc.polish_steps=0", *flag)
         assert code == 0, err
         res = json.loads(stdout)
         assert res["replan_on_goal"] is bool(flag) and res["goals_reached"] >= 1

@@ -29,7 +29,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import shutil
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from importlib.util import find_spec
@@ -38,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from stages.compile_cache import compile_cache_dir, use_compile_cache
 from stages.errors import GmmlocoError, UsageError
 from stages.eval.aggregate import failures
 from stages.eval.jobs import Job
@@ -188,13 +188,6 @@ def gpu_available() -> bool:
     return plugin and (Path("/dev/nvidia0").exists() or shutil.which("nvidia-smi") is not None)
 
 
-def compile_cache_dir() -> str:
-    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
-        return os.environ["JAX_COMPILATION_CACHE_DIR"]
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return str(base / "gmmloco" / "jax")
-
-
 def worker_env(workers: int, gpu: bool, *, ray: bool = False) -> dict[str, str]:
     """Environment of the worker processes / Ray tasks (set before they import JAX)."""
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "JAX_COMPILATION_CACHE_DIR": compile_cache_dir(),
@@ -209,13 +202,6 @@ def worker_env(workers: int, gpu: bool, *, ray: bool = False) -> dict[str, str]:
             if k in os.environ:
                 env[k] = os.environ[k]
     return env
-
-
-def _use_compile_cache() -> None:
-    """The persistent compilation cache for runs in this process (JAX reads the variable when imported)."""
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", compile_cache_dir())
-    if "jax" in sys.modules:
-        sys.modules["jax"].config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 
 def _init_worker(env: Mapping[str, str]) -> None:
@@ -241,7 +227,7 @@ def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
     if workers == 1:
-        _use_compile_cache()
+        use_compile_cache()
         for job in jobs:
             on_record(run_job(job.to_dict(), settings))
         return

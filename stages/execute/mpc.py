@@ -32,7 +32,16 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from stages.execute import metrics
-from stages.execute.run import ExecuteOutput, Replan, Sim, compute_metrics, reference_from_plan, replan_jump, scene_from_scenario, start_qpos
+from stages.execute.run import (
+    ExecuteOutput,
+    Replan,
+    Sim,
+    compute_metrics,
+    reference_from_plan,
+    replan_jump,
+    scene_from_scenario,
+    start_qpos,
+)
 from stages.plan.planner import align_old_reference, delay_mask
 from stages.robot.constants import CONTROL_DT
 from stages.robot.representation import AbsTrajectory

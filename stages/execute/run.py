@@ -26,7 +26,6 @@ from stages.robot.representation import AbsTrajectory
 from stages.robot.rotations import quat_to_rpy, rpy_to_quat
 from stages.vae.api import StartState
 
-
 # ----------------------------------------------------------------------------------------------
 # scene and start
 # ----------------------------------------------------------------------------------------------

@@ -15,7 +15,6 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-
 PAD_CENTER = 1.0e4
 
 
