@@ -119,11 +119,9 @@ class MpcPlanner:
         """Compile the first-plan and replan planners before the timed loop; returns the seconds it took."""
         task, key = self.task(goal), self.key
         secs = self.first.compile(start, task, key)
-        if not self.warm_start:
-            secs += self.replan.compile(start, task, key) if self.replan is not self.first else 0.0
-        else:
-            dummy = WarmStart(np.zeros(self.replan.dim, np.float32), np.float32(self.warm_std))
-            secs += self.replan.compile(start, task, key, warm=dummy)
+        dummy = WarmStart(np.zeros(self.replan.dim, np.float32), np.float32(self.warm_std)) if self.warm_start else None
+        secs += self.replan.compile(start, task, key, warm=dummy)  # 0 when it is the first plan's, compiled
+        if self.warm_start:
             t0 = time.perf_counter()
             self._encode(jnp.zeros((self._enc_windows * self.model.steps_per_latent, 22), jnp.float32),
                          jnp.asarray(start.context, jnp.float32), jnp.zeros(self.model.latent_dim, jnp.float32))
@@ -135,10 +133,6 @@ class MpcPlanner:
         t0 = time.perf_counter()
         task = self.task(request.goal, request.old_ref, request.old_mask)
         warm = self.warm_init(request)
-        if request.previous is None:
-            res, _ = self.first.plan(request.start, task, key)
-        elif warm is None:
-            res, _ = self.replan.plan(request.start, task, key)
-        else:
-            res, _ = self.replan.plan(request.start, task, key, warm=warm)
+        planner = self.first if request.previous is None else self.replan
+        res, _ = planner.plan(request.start, task, key, warm=warm)
         return res, time.perf_counter() - t0, warm is not None

@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from stages.plan import gmmvi
 from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, goal_field
@@ -232,8 +233,6 @@ def polish(value: Any, zs: Any, values: Any, steps: int, lr: float) -> tuple[Any
     (all K at once), keeping the best point each run has visited. GMMVI finds the basin; the final
     samples are still a few hundred reward units below its optimum, which a few gradient steps recover at
     the cost of K single samples per step. Returns (z [K, D], value [K]), never worse than the inputs."""
-    import optax
-
     opt = optax.adam(lr)
     grad = jax.vmap(jax.value_and_grad(value))
 
