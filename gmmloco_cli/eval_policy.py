@@ -22,11 +22,10 @@ def eval_policy(
     """Sim-to-sim tracking errors and survival of a policy on dataset references."""
     import time
 
+    from stages.config import check_option
     from stages.dataset.layout import open_dataset
     from stages.errors import UsageError
     from stages.policy import evaluate, reference, store
-
-    from stages.config import check_option
 
     check_option("--num", num, ">= 1")
     check_option("--seed", seed, ">= 0")

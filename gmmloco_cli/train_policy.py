@@ -9,7 +9,6 @@ import typer
 from gmmloco_cli.common import emit, hold, log, progress
 
 
-
 def train_policy(
     dataset: Path = typer.Option(..., "--dataset", help="Dataset artifact (its train split are the references)."),
     out: Path = typer.Option(..., "--out", help="Policy artifact to write (also the checkpoint, rewritten after every evaluation)."),

@@ -15,7 +15,6 @@ import typer
 from gmmloco_cli.common import emit, hold, log, progress
 
 
-
 def _plots_dir(out: Path, plots: Path | None) -> Path:
     return plots if plots is not None else out.with_name(out.stem + "_plots")
 

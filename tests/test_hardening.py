@@ -400,12 +400,12 @@ def test_every_range_rule_rejects_a_value_outside_and_the_defaults_pass():
     """The sweep over the numeric config keys of gen-dataset, train-vae/eval-vae and train-policy."""
     import copy
 
-    from stages.policy.config import CONFIG_RANGES as POLICY_RANGES
-    from stages.vae.run import CONFIG_RANGES as VAE_RANGES
     from stages.config import check_ranges
     from stages.dataset import generate
     from stages.dataset.defaults import default_config as dataset_defaults
+    from stages.policy.config import CONFIG_RANGES as POLICY_RANGES
     from stages.policy.config import default_config as policy_defaults
+    from stages.vae.run import CONFIG_RANGES as VAE_RANGES
     from stages.vae.run import default_config as vae_defaults
 
     tables = [(dataset_defaults(), generate.RANGES), (policy_defaults(), POLICY_RANGES),

@@ -130,3 +130,39 @@ def test_numpy_policy_matches_the_jax_policy():
     pol = load_policy(shipped(POLICY))
     obs = np.random.default_rng(1).normal(0, 1, (5, pol.obs_dim)).astype(np.float32)
     np.testing.assert_allclose(pol.act(obs), np.asarray(pol.jax_act(obs)), atol=1e-5)
+
+
+def test_fast_single_state_observer_matches_the_generic_observation():
+    """stages.policy.fast_obs.Observer (the runner's hot path) gives observe()'s values on random states,
+    turned references and lookahead windows past the reference's end."""
+    from stages.policy.fast_obs import Observer
+    from stages.policy.runner import observe
+    from stages.robot.rotations import rpy_to_quat
+
+    rng = np.random.default_rng(3)
+    T = 30
+    q = np.tile(C.STANDING_QPOS, (T, 1))
+    q[:, 0:2] += np.cumsum(rng.normal(0, 0.01, (T, 2)), 0)
+    q[:, 3:7] = rpy_to_quat(np.stack([rng.normal(0, 0.05, T), rng.normal(0, 0.05, T), np.linspace(0, 2.5, T)], -1))
+    q[:, 7:] += rng.normal(0, 0.2, (T, 12))
+    ref = reference.from_arrays(q[:, :3], q[:, 3:7], feet_world_from_qpos(q), (rng.uniform(size=(T, 4)) > 0.5) * 1.0,
+                                joint_pos=q[:, 7:], joint_vel=np.zeros((T, 12)))
+    kw = dict(dt=0.02, contact_height=0.02, lookahead=3, xy_err_clip=0.2)
+    fast = Observer(**kw)
+    for t in (0, 5, 27, 29, 31):
+        qp = np.asarray(q[min(t, T - 1)], np.float32) + rng.normal(0, 0.05, 19).astype(np.float32)
+        qp[3:7] = rpy_to_quat(rng.uniform(-np.pi, np.pi, 3) * [0.2, 0.2, 1.0]) * 1.3  # unnormalised on purpose
+        qp[2] = 0.02 + rng.uniform(0, 0.3)  # some feet below the contact height
+        args = (qp, rng.normal(0, 0.3, 18).astype(np.float32), rng.normal(0, 5, 12).astype(np.float32),
+                feet_world_from_qpos(qp).astype(np.float32), rng.normal(0, 0.1, 3).astype(np.float32),
+                rng.uniform(-1, 1, 12).astype(np.float32))
+        obs_g, robot_g, err_g = observe(ref, t, *args, **kw)
+        obs_f, robot_f, err_f = fast(ref, t, *args)
+        assert obs_f.dtype == np.float32 and obs_f.shape == obs_g.shape
+        np.testing.assert_allclose(obs_f, obs_g, atol=2e-5)
+        for name in ("feet_pos", "feet_vel", "contact", "base_linacc", "base_quat"):
+            np.testing.assert_allclose(getattr(robot_f, name), getattr(robot_g, name), atol=2e-4, err_msg=name)
+        assert set(err_f) == set(err_g)
+        for k in err_g:
+            assert err_f[k] == pytest.approx(float(err_g[k]), abs=2e-5), k
+        np.testing.assert_allclose(fast.last_rotation, robot_g.rotation, atol=1e-6)

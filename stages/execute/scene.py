@@ -102,8 +102,10 @@ def robot_obstacle_contact_bodies(model, data, obstacle_ids: np.ndarray) -> np.n
         return np.zeros(0, int)
     g1 = data.contact.geom1[: data.ncon]
     g2 = data.contact.geom2[: data.ncon]
-    hit1 = np.isin(g1, obstacle_ids)
-    hit2 = np.isin(g2, obstacle_ids)
+    is_obstacle = np.zeros(model.ngeom, bool)  # a lookup table: np.isin sorts, 10x slower for these sizes
+    is_obstacle[obstacle_ids] = True
+    hit1 = is_obstacle[g1]
+    hit2 = is_obstacle[g2]
     # an obstacle touching the floor is not a collision; keep contacts with a robot geom on the other side
     body = model.geom_bodyid[np.where(hit1, g2, g1)]
     return body[(hit1 | hit2) & (body != 0)]

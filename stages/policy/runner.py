@@ -19,19 +19,19 @@ MjSpec) can be passed as ``mj_model``; its actuators must be the Go2's (motors o
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from stages.policy.fast_obs import Observer, rotation
 from stages.policy.model import body_id, is_position_actuated, runner_model
 from stages.policy.obs import policy_obs, robot_state
 from stages.policy.reference import Reference
 from stages.policy.rewards import tracking_errors
 from stages.robot import constants
 from stages.robot.kinematics import feet_world_from_qpos
-from stages.robot.rotations import quat_to_matrix, quat_to_rpy
+
 
 @dataclasses.dataclass
 class StepInfo:
@@ -55,6 +55,11 @@ class StepInfo:
     @property
     def done(self) -> bool:
         return self.fell or self.ref_end
+
+
+def _rpy(R: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw of one rotation matrix (stages.robot.rotations.matrix_to_rpy for a single matrix)."""
+    return np.array([np.arctan2(R[2, 1], R[2, 2]), np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)), np.arctan2(R[1, 0], R[0, 0])])
 
 
 def _fields(ref: Reference) -> list:
@@ -99,8 +104,10 @@ class Runner:
         self._kp, self._kd = float(self.cfg["kp"]), float(self.cfg["kd"])
         self._pushes = pushes
         self._rng = np.random.default_rng(seed)
-        self._observe = partial(observe, dt=self._dt, contact_height=float(self.cfg["contact_height"]),
-                                lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"]))
+        obs_kw = dict(dt=self._dt, contact_height=float(self.cfg["contact_height"]),
+                      lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"]))
+        # one state per call: the few-numpy-calls twin of observe() (tests/test_policy_runner.py compares them)
+        self._observe = Observer(**obs_kw)
         self._mj = mujoco
         self.reference: Reference | None = None
         self.ref_t = 0
@@ -139,7 +146,9 @@ class Runner:
         self._next = None
 
     def _rot(self) -> np.ndarray:
-        return quat_to_matrix(np.asarray(self.data.qpos[3:7]))
+        w, x, y, z = (float(v) for v in self.data.qpos[3:7])
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        return rotation(w / n, x / n, y / n, z / n)
 
     def _obs(self) -> tuple:
         return self._observe(self.reference, self.ref_t, np.asarray(self.data.qpos, np.float32),
@@ -208,7 +217,7 @@ class Runner:
         fell = (not finite) or qpos[2] < self.cfg["termination_height"] or R[2, 2] < 0.0
         return StepInfo(
             ref_t=self.ref_t, time=self.steps * self._dt, base_pos=qpos[0:3].copy(), base_quat=qpos[3:7].copy(),
-            base_rpy=quat_to_rpy(qpos[3:7]), feet_pos=np.asarray(robot.feet_pos), contact=np.asarray(robot.contact),
+            base_rpy=_rpy(R), feet_pos=np.asarray(robot.feet_pos), contact=np.asarray(robot.contact),
             action=np.asarray(action), push_force=np.asarray(force), errors={k: float(v) for k, v in errors.items()},
             fell=bool(fell), ref_end=self.ref_t >= int(self.reference.length) - 1,
         )
