@@ -85,7 +85,8 @@ def bench_planner(args) -> dict:
     key = jax.random.PRNGKey(int(ex["seed"]))
     planner = MpcPlanner(inp.model, sc, pcfg, key=key, replan_steps=int(m["replan_steps"]),
                          replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
-                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
+                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
+                         fallback=bool(m["fallback"]))
     thesis_cfg = {**pcfg, "iterations": 70, "polish": {**pcfg["polish"], "steps": 0}}
     thesis = MpcPlanner(inp.model, sc, thesis_cfg, key=key, replan_steps=int(m["replan_steps"]))
     cp = ComparingPlanner(planner, thesis)

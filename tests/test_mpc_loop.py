@@ -9,6 +9,7 @@ import pytest
 
 from stages.execute.mpc import MpcSettings, MpcState, SimulatedDelay, mpc_done, mpc_step
 from stages.execute.realtime import RealtimeDriver
+from stages.execute.run import reference_from_plan
 from stages.plan.start import standing_history
 from stages.robot.representation import AbsTrajectory
 from stages.robot.rotations import rpy_to_quat
@@ -58,6 +59,9 @@ class FakeSim:
         self.steps = 0
         self.reach_at = set(reach_at)
         self.fall_at = fall_at
+
+    def reference(self, start, plan_abs, joint_pos0=None, active_from=0):
+        return reference_from_plan(start, plan_abs, joint_pos0)
 
     def step(self):
         self.steps += 1
@@ -240,3 +244,48 @@ def test_mpc_planner_plans_first_with_the_thesis_budget_and_replans_with_its_own
     p = planning.MpcPlanner(plain, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
                             replan_iterations=5, replan_samples=20, warm_start=True)
     assert p.plan(later)[2] is False and made[(5, 20)].calls == [None]
+
+
+def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(monkeypatch):
+    """MpcPlanner fallback: only a replan whose best plan has violation steps is planned again (cold,
+    the first plan's budget); the second plan is kept when it has fewer violations (or, as many, more reward)."""
+    from stages.execute import planning
+    from stages.execute.mpc import PlanRequest
+    from stages.plan.stage import default_config
+
+    made = {}
+    script = {}  # (iterations, samples) -> list of (violation steps, reward) answers in call order
+
+    class ScriptedPlanner:
+        def __init__(self, spec):
+            self.spec, self.dim, self.calls = spec, 8, 0
+
+        def plan(self, start, task, key, warm=None):
+            v, r = script[(self.spec.iterations, self.spec.samples_per_component)][self.calls]
+            self.calls += 1
+            return SimpleNamespace(violations={"obstacle_violation_steps": 0, "step_obstacle_violation_steps": v},
+                                   best_reward=r, tag=(self.spec.iterations, self.calls)), 0.0
+
+    monkeypatch.setattr(planning, "cached_planner", lambda model, spec: made.setdefault(
+        (spec.iterations, spec.samples_per_component), ScriptedPlanner(spec)))
+    monkeypatch.setattr(planning, "build_task", lambda sc, cfg, T: "task")
+    model = SimpleNamespace(kind="spline", dt=0.02)
+    cfg = {**default_config(), "iterations": 70, "samples": 50, "horizon_s": 2.0}
+    first = PlanRequest(SimpleNamespace(context=np.zeros(3)), None, None, None, 0, None, 0)
+    later = first._replace(previous=SimpleNamespace(), elapsed=50)
+    # first plan violates (never re-planned); replan 1 clean; replan 2 violates and the fallback is
+    # cleaner (kept); replan 3 violates and the fallback is worse (dropped)
+    script[(70, 50)] = [(4, 0.0), (0, -5.0), (9, 1.0)]
+    script[(5, 20)] = [(0, 1.0), (3, 2.0), (2, 0.0)]
+    p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                            replan_iterations=5, replan_samples=20, fallback=True)
+    tags = [p.plan(r)[0].tag for r in (first, later, later, later)]
+    assert tags == [(70, 1), (5, 1), (70, 2), (5, 3)]
+    assert p.fallbacks == 2 and p.fallbacks_kept == 1
+    # switched off: never planned again
+    made.clear()
+    script[(70, 50)] = [(4, 0.0)]
+    script[(5, 20)] = [(3, 0.0)]
+    p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                            replan_iterations=5, replan_samples=20, fallback=False)
+    assert [p.plan(r)[0].tag for r in (first, later)] == [(70, 1), (5, 1)] and p.fallbacks == 0

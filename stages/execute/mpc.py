@@ -37,7 +37,6 @@ from stages.execute.run import (
     Replan,
     Sim,
     compute_metrics,
-    reference_from_plan,
     replan_jump,
     scene_from_scenario,
     start_qpos,
@@ -148,7 +147,7 @@ def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: boo
     p = state.pending
     d = state.step - p.started
     sim.plan_index += 1
-    sim.runner.set_reference(reference_from_plan(p.request.start, result.best_abs), d)
+    sim.runner.set_reference(sim.reference(p.request.start, result.best_abs, active_from=d), d)
     state.replans.append(replan_record(p, state.step, result, seconds, warm))
     state.last_delay = d
     state.current, state.current_start = result, p.started
@@ -227,7 +226,7 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     # the first plan: the robot stands at the start while it is computed (no delay)
     first = Pending(PlanRequest(start, goal0, None, None, 0, None, 0), 0, 0)
     res, secs, warm = planner.plan(first.request)
-    sim.reset(reference_from_plan(start, res.best_abs, joint_pos0), start_qpos(start, joint_pos0))
+    sim.reset(sim.reference(start, res.best_abs, joint_pos0), start_qpos(start, joint_pos0))
     state = MpcState(next_replan=settings.replan_steps, last_delay=0 if settings.delay_mode != "fixed" else settings.delay,
                      current=res, current_start=0)
     state.replans.append(replan_record(first, 0, res, secs, warm))
@@ -257,6 +256,9 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     out["replan_on_goal"] = bool(settings.replan_on_goal)
     out["warm_replans"] = int(sum(r.warm for r in state.replans))
     out["missed_replans"] = int(state.missed)
+    out["foothold_moves"] = int(sim.foothold_moves)
+    out["fallback_replans"] = int(getattr(planner, "fallbacks", 0))
+    out["fallback_replans_kept"] = int(getattr(planner, "fallbacks_kept", 0))
     if hasattr(driver, "stats"):
         out.update(driver.stats())
     return ExecuteOutput(log, state.replans, out, scene, cfg, sim.model)

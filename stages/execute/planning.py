@@ -14,6 +14,12 @@ the latents past the old plan's end repeat its last latent. ``shift``: the old l
 ones dropped. That vector is the mean of component 0, whose standard deviation is ``warm_std`` (wider
 than the final GMM's); the other components are drawn from the prior as in a cold start, so the
 optimisation can still leave the old solution. A model without an encoder always plans cold.
+
+Fallback (ours, ``fallback``): a replan whose best plan still puts a foot into a step obstacle or the
+body into an obstacle (the planner's exact-geometry violation counts) is planned again with the first
+plan's budget (cold, the thesis's 70 iterations x 50 samples), and the better of the two is kept (fewer
+violation steps, then the higher reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
+they caused most of the foot-in-hole steps; the extra optimisation is paid only for those.
 """
 
 from __future__ import annotations
@@ -50,8 +56,11 @@ class MpcPlanner:
 
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
                  replan_iterations: int = 0, replan_samples: int = 0, warm_start: bool = False,
-                 warm_std: float = 0.5, warm_init: str = "encode"):
+                 warm_std: float = 0.5, warm_init: str = "encode", fallback: bool = False):
         self.model = model
+        self.fallback = bool(fallback)
+        self.fallbacks = 0  # replans planned again with the first plan's budget
+        self.fallbacks_kept = 0  # ... whose second plan was kept
         self.key = key
         self.scenario = scenario
         self.cfg = plan_cfg
@@ -135,4 +144,17 @@ class MpcPlanner:
         warm = self.warm_init(request)
         planner = self.first if request.previous is None else self.replan
         res, _ = planner.plan(request.start, task, key, warm=warm)
+        if self.fallback and planner is not self.first and violation_steps(res) > 0:
+            self.key, key2 = jax.random.split(self.key)
+            again, _ = self.first.plan(request.start, task, key2)
+            self.fallbacks += 1
+            if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
+                res = again
+                self.fallbacks_kept += 1
         return res, time.perf_counter() - t0, warm is not None
+
+
+def violation_steps(result: Any) -> int:
+    """Steps of a plan result's best plan with the body in an obstacle or a foot down in a step obstacle."""
+    v = result.violations
+    return int(v["obstacle_violation_steps"]) + int(v["step_obstacle_violation_steps"])

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.execute import metrics
+from stages.execute import footholds, metrics
 from stages.execute.scene import Circle, Rect, SceneSpec, build_model, robot_obstacle_contacts
 from stages.policy.reference import feet_ik, feet_to_base, from_abs
 from stages.policy.runner import Runner
@@ -249,12 +249,31 @@ class Sim:
         self.plan_index = 0
         self._inside = False  # base inside the active goal's tolerance (a goal counts on entering it)
         self._ref_rpy: tuple[Any, np.ndarray] = (None, np.zeros((0, 3)))  # (reference, its base rpy [T, 3])
+        self.footholds = cfg.get("footholds")
+        self.foothold_moves = 0  # planned stances moved off hole edges
 
     def _reference_rpy(self) -> np.ndarray:
         ref = self.runner.reference
         if self._ref_rpy[0] is not ref:  # once per reference (plan), not per step
             self._ref_rpy = (ref, quat_to_rpy(np.asarray(ref.base_quat)))
         return self._ref_rpy[1]
+
+    def reference(self, start: StartState, plan_abs: AbsTrajectory, joint_pos0: np.ndarray | None = None,
+                  active_from: int = 0):
+        """The policy reference of a plan in this scene: footholds moved off hole edges
+        (:mod:`stages.execute.footholds`, ``cfg["footholds"]``), then :func:`reference_from_plan`.
+        ``active_from``: the reference step the robot will follow first (MPC: the delay); planned stances
+        that begin by then keep their place."""
+        fh = self.footholds
+        if fh and self.scene.step_obstacles and float(fh.get("clearance", 0)) > 0:
+            # reference step k is plan step k - 1: stances beginning at plan steps <= active_from stay
+            feet, stats = footholds.adapt(np.asarray(plan_abs.feet_pos), np.asarray(plan_abs.contact),
+                                          self.scene.step_obstacles, self.scene.obstacles,
+                                          clearance=float(fh["clearance"]), max_shift=float(fh["max_shift"]),
+                                          fixed_until=int(active_from) + 1)
+            self.foothold_moves += stats["moved"]
+            plan_abs = plan_abs._replace(feet_pos=feet)
+        return reference_from_plan(start, plan_abs, joint_pos0)
 
     def reset(self, reference, qpos: np.ndarray) -> None:
         info = self.runner.reset(reference, 0, qpos=qpos, qvel=np.zeros(constants.NV))
@@ -276,7 +295,7 @@ def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTr
     """Track one plan (``plan_abs``: T planned steps after ``start``) to its end."""
     scene = scene_from_scenario(scenario)
     sim = Sim(policy, scene, cfg, scenario.reach_tolerance)
-    ref = reference_from_plan(start, plan_abs, joint_pos0)
+    ref = sim.reference(start, plan_abs, joint_pos0)
     sim.reset(ref, start_qpos(start, joint_pos0))
     T = int(ref.length)
     steps = T - 1 if cfg["duration_s"] <= 0 else min(T - 1, int(round(cfg["duration_s"] / constants.CONTROL_DT)))

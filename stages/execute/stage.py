@@ -32,6 +32,10 @@ Execute keys::
       warm_std: 0.5        # standard deviation of the warm component
       warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
       polish_steps: 100    # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
+      fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
+    footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
+      clearance: 0.0       # m from the foot centre to the nearest hole; 0: off (the default: it did not help)
+      max_shift: 0.03      # m: the largest move of one foothold
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ import numpy as np
 
 from stages.config import load_file, merge, nest, parse_set, require
 from stages.errors import ArtifactError
+from stages.execute.footholds import DEFAULTS as FOOTHOLD_DEFAULTS
 from stages.execute.mpc import MpcSettings, run_mpc
 from stages.execute.planning import MpcPlanner, cached_planner
 from stages.execute.realtime import RealtimeDriver
@@ -87,7 +92,9 @@ def default_config() -> dict[str, Any]:
             "warm_std": 0.5,
             "warm_init": "encode",
             "polish_steps": 100,
+            "fallback": True,
         },
+        "footholds": dict(FOOTHOLD_DEFAULTS),
     }
 
 
@@ -105,6 +112,9 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(cfg["mode"] in MODES, f"mode must be one of {', '.join(MODES)}, got {cfg['mode']!r}")
     require(cfg["duration_s"] >= 0, f"duration_s (--duration) must be >= 0 s, got {cfg['duration_s']}")
     require(cfg["seed"] >= 0, f"seed must be >= 0, got {cfg['seed']}")
+    fh = cfg["footholds"]
+    require(fh["clearance"] >= 0 and fh["max_shift"] >= 0,
+            f"footholds.clearance and footholds.max_shift must be >= 0 m, got {fh['clearance']} and {fh['max_shift']}")
     parse_start(cfg["start"])
     m = cfg["mpc"]
     require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")
@@ -257,7 +267,8 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
     m = ex["mpc"]
     planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
                          replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
-                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]))
+                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
+                         fallback=bool(m["fallback"]))
     settings = mpc_settings(cfg, planner.horizon_steps)
     driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,
