@@ -16,8 +16,14 @@ left untouched.
 a foot centre inside a hole). Config (execute keys)::
 
     footholds:
-      clearance: 0.07   # m; 0 switches the adaptation off
-      max_shift: 0.06   # m; the largest move of one foothold
+      clearance: 0.05   # m; 0 switches the adaptation off
+      max_shift: 0.03   # m; the largest move of one foothold
+
+Measured (2-core CPU, Crosswalk MPC, delay 15, tuning seeds 0-3, with the replan fallback): success 2 of 4
+and 0, 11, 2, 0 foot-in-hole steps with these settings, 1 of 4 and 1, 8, 0, 10 without. Larger moves
+hurt: with clearance 0.07 / max_shift 0.06 (and stances in the delay window moved too) seed 0 went from 0
+to 62 steps, because the policy tracks a foot target several cm off its usual stance width poorly
+(sideways touchdown error 3.5 cm instead of 2.3 cm, one standard deviation).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 
 from stages.execute.scene import Circle, Rect
 
-DEFAULTS = {"clearance": 0.0, "max_shift": 0.03}  # off by default: see the module docstring
+DEFAULTS = {"clearance": 0.05, "max_shift": 0.03}
 _GRID = 0.005  # m: candidate spacing
 
 

@@ -34,7 +34,7 @@ Execute keys::
       polish_steps: 100    # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
       fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
-      clearance: 0.0       # m from the foot centre to the nearest hole; 0: off (the default: it did not help)
+      clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
 """
 
