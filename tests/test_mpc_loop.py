@@ -289,3 +289,43 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
     p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
                             replan_iterations=5, replan_samples=20, fallback=False)
     assert [p.plan(r)[0].tag for r in (first, later)] == [(70, 1), (5, 1)] and p.fallbacks == 0
+
+
+def test_blend_switch_moves_from_the_old_reference_to_the_new_plan():
+    from stages.execute.mpc import blend_switch
+
+    n = 40
+    new = AbsTrajectory(np.tile([1.0, 0.0, 0.3], (n, 1)), np.tile([0.0, 0.0, np.pi - 0.05], (n, 1)),
+                        np.ones((n, 4, 3)), np.ones((n, 4)))
+    old = AbsTrajectory(np.tile([0.0, 0.0, 0.3], (n, 1)), np.tile([0.0, 0.0, -np.pi + 0.05], (n, 1)),
+                        np.zeros((n, 4, 3)), np.zeros((n, 4)))
+    valid = np.ones(n)
+    out = blend_switch(new, old, valid, d=15, steps=4)
+    x = out.base_pos[:, 0]
+    assert np.all(x[:15] == 1.0) and np.all(x[19:] == 1.0)  # before d (not followed) and after the blend
+    assert x[15:19] == pytest.approx([0.2, 0.4, 0.6, 0.8])
+    # headings blend the short way round (through pi, not through 0)
+    yaw = np.mod(out.base_rpy[15:19, 2] + np.pi, 2 * np.pi) - np.pi
+    assert np.all(np.abs(np.abs(yaw) - np.pi) <= 0.05 + 1e-9)
+    assert out.contact[15:19, 0].tolist() == [0.0, 0.0, 1.0, 1.0]  # the old pattern while its weight is larger
+    # the old reference's end stops the blend; steps=0 changes nothing
+    short = blend_switch(new, old, np.r_[np.ones(2), np.zeros(n - 2)], d=15, steps=4)
+    assert short.base_pos[15:19, 0] == pytest.approx([0.2, 0.4, 1.0, 1.0])
+    assert blend_switch(new, old, valid, d=15, steps=0) is new
+
+
+def test_the_loop_blends_a_new_plan_in_when_asked():
+    class ShiftedPlanner(FakePlanner):
+        def plan(self, request):
+            res, secs, warm = super().plan(request)
+            b = res.best_abs
+            res.best_abs = b._replace(base_pos=b.base_pos + [0.1, 0.0, 0.0])  # every replan 10 cm ahead
+            return res, secs, warm
+
+    for steps, expect in ((0, [0.1] * 3), (3, [0.025, 0.05, 0.075])):
+        s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15, blend_steps=steps)
+        state, sim, _ = _run(s, 66, planner=ShiftedPlanner())
+        ref, first = sim.runner.reference, _plan(0.0).best_abs
+        # reference step k = plan step k - 1; the plan is applied at its step 15: plan steps 15.. = ref 16..
+        dx = np.asarray(ref.base_pos)[16:19, 0] - first.base_pos[15:18, 0]
+        assert dx == pytest.approx(expect, abs=1e-6)

@@ -44,7 +44,7 @@ from stages.execute.run import (
 from stages.plan.planner import align_old_reference, delay_mask
 from stages.robot.constants import CONTROL_DT
 from stages.robot.representation import AbsTrajectory
-from stages.robot.rotations import quat_to_rpy
+from stages.robot.rotations import quat_to_rpy, wrap_angle
 from stages.vae.api import StartState, start_state_from_abs
 
 
@@ -58,6 +58,7 @@ class MpcSettings:
     delay_mode: str = "fixed"
     match_old_ref: bool = True
     replan_on_goal: bool = False
+    blend_steps: int = 0  # steps over which a new plan takes over from the old reference (0: at once)
 
 
 class PlanRequest(NamedTuple):
@@ -112,14 +113,38 @@ def _history(sim: Any, n: int = 3) -> AbsTrajectory:
                          np.asarray([log.feet_pos[i] for i in idx], float), np.asarray([log.contact[i] for i in idx], float))
 
 
-def old_reference(runner: Any, horizon_steps: int) -> AbsTrajectory:
+def old_reference(runner: Any, horizon_steps: int, with_valid: bool = False) -> Any:
     """The reference the policy follows now, aligned with a plan that starts at the current step:
-    step k of the result is the reference step one after the current one plus k."""
+    step k of the result is the reference step one after the current one plus k (``with_valid``: and
+    the [T] 0/1 mask of the steps the old reference still has)."""
     ref = runner.reference
     old = AbsTrajectory(np.asarray(ref.base_pos)[1:], quat_to_rpy(np.asarray(ref.base_quat)[1:]),
                         np.asarray(ref.feet_pos)[1:], np.asarray(ref.contact)[1:])
-    aligned, _ = align_old_reference(old, runner.ref_t, horizon_steps)
-    return aligned
+    aligned, valid = align_old_reference(old, runner.ref_t, horizon_steps)
+    return (aligned, valid) if with_valid else aligned
+
+
+def blend_switch(new_abs: AbsTrajectory, old: AbsTrajectory, valid: np.ndarray, d: int, steps: int) -> AbsTrajectory:
+    """Reference blending at a plan switch (ours): the new plan's steps d .. d+steps-1 (the ones the
+    policy follows first when the plan is applied d steps after its start) move linearly from the old
+    reference (``old`` [T], step k = k + 1 steps from now; ``valid`` its mask) to the new plan: base
+    position, heading and feet with weight (k+1)/(steps+1) on the new plan, the contact pattern the old
+    one's while that weight is below 1/2."""
+    if steps <= 0:
+        return new_abs
+    out = [np.array(a, float, copy=True) for a in new_abs]
+    T = out[0].shape[0]
+    for k in range(steps):
+        j = d + k
+        if j >= T or k >= len(valid) or not valid[k]:
+            break
+        a = (k + 1) / (steps + 1)
+        out[0][j] = (1 - a) * old.base_pos[k] + a * out[0][j]
+        out[1][j] = old.base_rpy[k] + a * wrap_angle(out[1][j] - old.base_rpy[k])
+        out[2][j] = (1 - a) * old.feet_pos[k] + a * out[2][j]
+        if a < 0.5:
+            out[3][j] = old.contact[k]
+    return AbsTrajectory(*out)
 
 
 def replan_record(pending: Pending, active_step: int, result: Any, seconds: float, warm: bool) -> Replan:
@@ -142,12 +167,17 @@ def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSett
     driver.start(state.pending, state)
 
 
-def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: bool) -> None:
-    """The pending plan becomes the policy's reference from its step d = now - started."""
+def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: bool, blend_steps: int = 0) -> None:
+    """The pending plan becomes the policy's reference from its step d = now - started (its first
+    ``blend_steps`` steps from there blended with the old reference, :func:`blend_switch`)."""
     p = state.pending
     d = state.step - p.started
     sim.plan_index += 1
-    sim.runner.set_reference(sim.reference(p.request.start, result.best_abs, active_from=d), d)
+    plan_abs = result.best_abs
+    if blend_steps > 0 and sim.runner.reference is not None:
+        old, valid = old_reference(sim.runner, int(np.shape(plan_abs.base_pos)[0]), with_valid=True)
+        plan_abs = blend_switch(plan_abs, old, valid, d, int(blend_steps))
+    sim.runner.set_reference(sim.reference(p.request.start, plan_abs, active_from=d), d)
     state.replans.append(replan_record(p, state.step, result, seconds, warm))
     state.last_delay = d
     state.current, state.current_start = result, p.started
@@ -161,7 +191,7 @@ def _apply_if_ready(state: MpcState, sim: Any, driver: Any, settings: MpcSetting
     if ready is not None:
         started = state.pending.started
         state.missed += max(0, (state.step - started - 1) // settings.replan_steps)  # slots that passed meanwhile
-        apply_plan(state, sim, *ready)
+        apply_plan(state, sim, *ready, blend_steps=settings.blend_steps)
         state.next_replan = started + settings.replan_steps
 
 

@@ -33,6 +33,7 @@ Execute keys::
       warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
       polish_steps: 100    # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
       fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
+      blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
@@ -93,6 +94,7 @@ def default_config() -> dict[str, Any]:
             "warm_init": "encode",
             "polish_steps": 100,
             "fallback": True,
+            "blend_steps": 0,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
     }
@@ -128,6 +130,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["replan_samples"] == 0 or m["replan_samples"] >= 2,
             f"mpc.replan_samples must be 0 (the plan's samples) or >= 2, got {m['replan_samples']}")
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
+    require(isinstance(m["blend_steps"], int) and 0 <= m["blend_steps"] <= m["replan_steps"],
+            f"mpc.blend_steps must be an integer in [0, mpc.replan_steps], got {m['blend_steps']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
     require(m["replan_steps"] < steps, f"mpc.replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
@@ -246,7 +250,7 @@ def mpc_settings(cfg: dict[str, Any], horizon_steps: int) -> MpcSettings:
     m = cfg["execute"]["mpc"]
     return MpcSettings(horizon_steps=horizon_steps, replan_steps=int(m["replan_steps"]), delay=int(m["delay"]),
                        delay_mode=str(m["delay_mode"]), match_old_ref=bool(m["match_old_ref"]),
-                       replan_on_goal=bool(m["replan_on_goal"]))
+                       replan_on_goal=bool(m["replan_on_goal"]), blend_steps=int(m["blend_steps"]))
 
 
 def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> ExecuteOutput:
