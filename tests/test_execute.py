@@ -248,3 +248,16 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
         stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=0"])
     with pytest.raises(UsageError, match="unknown config key"):
         stage.resolve_config(sc, mode="mpc", sets=["mpc.replan=3"])
+
+
+def test_a_one_goal_sequence_counts_as_visited_when_reached():
+    """A single goal wraps to index 0 when reached, so visits come from the reach flags (the generated
+    families' MPC scenes have one goal: their runs reached it and counted 0 of 1 before)."""
+    from stages.execute.run import goal_visits
+
+    t = np.arange(6) * 0.02
+    assert goal_visits(np.zeros(6, int), t, 1, np.array([0, 0, 0, 1, 0, 0])) == (1, pytest.approx(0.06))
+    assert goal_visits(np.zeros(6, int), t, 1, np.zeros(6)) == (0, None)
+    # two goals: the flags and the index changes agree
+    gi, hit = np.array([0, 0, 1, 1, 0, 0]), np.array([0, 0, 1, 0, 1, 0])
+    assert goal_visits(gi, t, 2, hit) == goal_visits(gi, t, 2) == (2, pytest.approx(0.08))

@@ -77,10 +77,14 @@ def _decoded_at(xy, T=10):
 def test_end_goal_rewards_use_the_path_distance_when_switched_on():
     sc = parse_scenario({"name": "t", "goals": {"end": list(GOAL)},
                          "obstacles": {"rectangles": [{"center": [0, 0], "size": [0.5, 0.5]}]}})
-    straight_cfg = resolve_config(sc, "autoregressive")
+    straight_cfg = resolve_config(sc, "autoregressive", sets=["goal_distance.metric=euclidean"])
     path_cfg = resolve_config(sc, "autoregressive", sets=["goal_distance.metric=geodesic"])
     t_line, t_path = build_task(sc, straight_cfg, 10), build_task(sc, path_cfg, 10)
     assert float(t_line.goal_field.active) == 0.0 and float(t_path.goal_field.active) == 1.0
+    # the default (auto) takes the path distance in a scene with an obstacle, the straight line without
+    assert float(build_task(sc, resolve_config(sc, "autoregressive"), 10).goal_field.active) == 1.0
+    free = parse_scenario({"name": "t", "goals": {"end": list(GOAL)}})
+    assert float(build_task(free, resolve_config(free, "autoregressive"), 10).goal_field.active) == 0.0
     d = _decoded_at((0.0, -0.55))
     line = float(R.r_goal_pos_end(d, None, t_line, R.RewardStatic()))
     path = float(R.r_goal_pos_end(d, None, t_path, R.RewardStatic()))

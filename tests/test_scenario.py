@@ -49,7 +49,7 @@ def test_thesis_geometry_and_overrides():
     assert tuple(mpc["weights"][k] for k in names) == (1e4, 8e3, 7.2e6, 9.6e3, 0.0, 1.2e3)
     cfg = resolve_config(sl, "autoregressive")  # the same, but two weights of ours (see slalom.yaml)
     assert tuple(cfg["weights"][k] for k in names) == (4e4, 8e3, 7.2e6, 4e4, 0.0, 1.2e3)
-    assert cfg["goal_distance"]["metric"] == "geodesic" and mpc["goal_distance"]["metric"] == "euclidean"
+    assert cfg["goal_distance"]["metric"] == "geodesic" and mpc["goal_distance"]["metric"] == "auto"
     for c in (cfg, mpc):
         assert c["collision"]["knee_offset"] == [-0.2, 0.0] and c["tolerances"]["obs_rect_tol"] == 0.2
         assert c["horizon_s"] == 2.0 and c["iterations"] == 70

@@ -95,6 +95,7 @@ class Log:
     ref_contact: list = dataclasses.field(default_factory=list)
     collisions: list = dataclasses.field(default_factory=list)
     goal_index: list = dataclasses.field(default_factory=list)
+    goal_reached: list = dataclasses.field(default_factory=list)  # 1 at the steps a goal was reached
     plan_index: list = dataclasses.field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -125,7 +126,8 @@ class ExecuteOutput:
     model: Any  # the MjModel with obstacles (for rendering)
 
 
-def _record(log: Log, runner, ref_rpy: np.ndarray, info, collisions: int, goal_index: int, plan_index: int) -> None:
+def _record(log: Log, runner, ref_rpy: np.ndarray, info, collisions: int, goal_index: int, plan_index: int,
+            reached: bool = False) -> None:
     """Append one control step; ``ref_rpy`` [T, 3]: the base rpy of the runner's reference."""
     ref, k = runner.reference, runner.ref_t
     rb, rr, rf, rc = np.asarray(ref.base_pos[k]), ref_rpy[k], np.asarray(ref.feet_pos[k]), np.asarray(ref.contact[k])
@@ -142,6 +144,7 @@ def _record(log: Log, runner, ref_rpy: np.ndarray, info, collisions: int, goal_i
     log.ref_contact.append(rc)
     log.collisions.append(collisions)
     log.goal_index.append(goal_index)
+    log.goal_reached.append(int(reached))
     log.plan_index.append(plan_index)
 
 
@@ -150,13 +153,19 @@ def _record(log: Log, runner, ref_rpy: np.ndarray, info, collisions: int, goal_i
 # ----------------------------------------------------------------------------------------------
 
 
-def goal_visits(goal_index: np.ndarray, time: np.ndarray, num_goals: int) -> tuple[int, float | None]:
+def goal_visits(goal_index: np.ndarray, time: np.ndarray, num_goals: int,
+                reached: np.ndarray | None = None) -> tuple[int, float | None]:
     """(distinct goals reached at least once, time at which the last of all goals was first reached or
-    None) from the per-step active goal index (it moves on, wrapping, when its goal is reached)."""
+    None) from the per-step active goal index (it moves on, wrapping, when its goal is reached) and the
+    per-step reach flags (``reached``; without them, the index changes: a one-goal sequence never
+    changes its index, so those need the flags)."""
     gi = np.asarray(goal_index)
     if num_goals == 0 or gi.size < 2:
         return 0, None
-    changed = np.nonzero(gi[1:] != gi[:-1])[0] + 1
+    if reached is not None and np.size(reached) == gi.size:
+        changed = np.nonzero(np.asarray(reached)[1:])[0] + 1
+    else:
+        changed = np.nonzero(gi[1:] != gi[:-1])[0] + 1
     seen: set[int] = set()
     t_all = None
     for k in changed:
@@ -175,7 +184,7 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
     duration = float(max(len(log["time"]) - 1, 0) * constants.CONTROL_DT)
     plan_s = [r.plan_seconds for r in replans]
     contact_match = float(np.mean((log["contact"] > 0.5) == (log["ref_contact"] > 0.5))) if len(log["time"]) else 0.0
-    visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals))
+    visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals), log.get("goal_reached"))
     end = end_goal if end_goal is not None else (scene.goals[-1] if scene.goals else None)
     final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
     return {
@@ -282,11 +291,13 @@ class Sim:
     def step(self):
         info = self.runner.step()
         hits = robot_obstacle_contacts(self.model, self.runner.data, self.obstacle_ids)
+        reached = False
         if self.scene.goals:
             self.goal_index, self._inside, reached = goal_step(self.scene.goals, self.goal_index, self._inside,
                                                                info.base_pos[:2], self.reach)
             self.goals_reached += int(reached)
-        _record(self.log, self.runner, self._reference_rpy(), info, hits, self.goal_index, self.plan_index)
+        _record(self.log, self.runner, self._reference_rpy(), info, hits, self.goal_index, self.plan_index,
+                reached=reached)
         return info
 
 

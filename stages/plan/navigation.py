@@ -28,7 +28,7 @@ from stages.plan.obstacles import inside, make_obstacles
 
 #: plan-config section ``goal_distance`` (defaults).
 DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
-    "metric": "euclidean",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles) | auto (geodesic
+    "metric": "auto",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles) | auto (geodesic
                             # when the scene has obstacles, else euclidean)
     "inflate": 0.25,  # m the obstacles grow by for the path (about the Go2's half width + margin)
     "cells": 128,  # grid cells per side (static: a change recompiles the planner)
