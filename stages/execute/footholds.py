@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from stages.execute.scene import Circle, Rect
+from stages.execute.scene import Circle, Rect, rect_local
 
 DEFAULTS = {"clearance": 0.05, "max_shift": 0.03}
 _GRID = 0.005  # m: candidate spacing
@@ -43,10 +43,7 @@ def signed_distance(shape: Circle | Rect, xy: np.ndarray) -> np.ndarray:
     xy = np.asarray(xy, float)
     if isinstance(shape, Circle):
         return np.linalg.norm(xy - [shape.x, shape.y], axis=-1) - shape.radius
-    c, s = np.cos(shape.yaw), np.sin(shape.yaw)
-    d = xy - [shape.x, shape.y]
-    local = np.abs(np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1))
-    q = local - np.array([shape.size_x, shape.size_y]) / 2
+    q = np.abs(rect_local(shape, xy)) - np.array([shape.size_x, shape.size_y]) / 2
     outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
     return outside + np.minimum(np.max(q, axis=-1), 0.0)
 

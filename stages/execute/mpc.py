@@ -113,15 +113,14 @@ def _history(sim: Any, n: int = 3) -> AbsTrajectory:
                          np.asarray([log.feet_pos[i] for i in idx], float), np.asarray([log.contact[i] for i in idx], float))
 
 
-def old_reference(runner: Any, horizon_steps: int, with_valid: bool = False) -> Any:
+def old_reference(runner: Any, horizon_steps: int) -> tuple[AbsTrajectory, np.ndarray]:
     """The reference the policy follows now, aligned with a plan that starts at the current step:
-    step k of the result is the reference step one after the current one plus k (``with_valid``: and
-    the [T] 0/1 mask of the steps the old reference still has)."""
+    (step k = the reference step one after the current one plus k, the [T] 0/1 mask of the steps the
+    old reference still has)."""
     ref = runner.reference
     old = AbsTrajectory(np.asarray(ref.base_pos)[1:], quat_to_rpy(np.asarray(ref.base_quat)[1:]),
                         np.asarray(ref.feet_pos)[1:], np.asarray(ref.contact)[1:])
-    aligned, valid = align_old_reference(old, runner.ref_t, horizon_steps)
-    return (aligned, valid) if with_valid else aligned
+    return align_old_reference(old, runner.ref_t, horizon_steps)
 
 
 def blend_switch(new_abs: AbsTrajectory, old: AbsTrajectory, valid: np.ndarray, d: int, steps: int) -> AbsTrajectory:
@@ -158,7 +157,7 @@ def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSett
     start_now = start_state_from_abs(_history(sim))
     old, mask = None, None
     if settings.match_old_ref:
-        old = old_reference(sim.runner, settings.horizon_steps)
+        old, _ = old_reference(sim.runner, settings.horizon_steps)
         mask = delay_mask(settings.horizon_steps, state.last_delay)
     goals = sim.scene.goals
     goal = tuple(goals[sim.goal_index]) if goals else None
@@ -175,7 +174,7 @@ def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: boo
     sim.plan_index += 1
     plan_abs = result.best_abs
     if blend_steps > 0 and sim.runner.reference is not None:
-        old, valid = old_reference(sim.runner, int(np.shape(plan_abs.base_pos)[0]), with_valid=True)
+        old, valid = old_reference(sim.runner, int(np.shape(plan_abs.base_pos)[0]))
         plan_abs = blend_switch(plan_abs, old, valid, d, int(blend_steps))
     sim.runner.set_reference(sim.reference(p.request.start, plan_abs, active_from=d), d)
     state.replans.append(replan_record(p, state.step, result, seconds, warm))

@@ -274,7 +274,7 @@ class Sim:
         ``active_from``: the reference step the robot will follow first (MPC: the delay); planned stances
         that begin by then keep their place."""
         fh = self.footholds
-        if fh and self.scene.step_obstacles and float(fh.get("clearance", 0)) > 0:
+        if fh and self.scene.step_obstacles:  # footholds.adapt itself does nothing at clearance 0
             # reference step k is plan step k - 1: stances beginning at plan steps <= active_from stay
             feet, stats = footholds.adapt(np.asarray(plan_abs.feet_pos), np.asarray(plan_abs.contact),
                                           self.scene.step_obstacles, self.scene.obstacles,

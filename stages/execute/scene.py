@@ -90,10 +90,14 @@ def inside(shape: Circle | Rect, xy: np.ndarray, margin: float = 0.0) -> np.ndar
     xy = np.asarray(xy, dtype=float)
     if isinstance(shape, Circle):
         return np.linalg.norm(xy - [shape.x, shape.y], axis=-1) <= shape.radius + margin
+    return np.all(np.abs(rect_local(shape, xy)) <= np.array([shape.size_x, shape.size_y]) / 2 + margin, axis=-1)
+
+
+def rect_local(shape: Rect, xy: np.ndarray) -> np.ndarray:
+    """Points xy [..., 2] in the rectangle's own frame (centre at 0, sides along the axes)."""
     c, s = np.cos(shape.yaw), np.sin(shape.yaw)
-    d = xy - [shape.x, shape.y]
-    local = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
-    return np.all(np.abs(local) <= np.array([shape.size_x, shape.size_y]) / 2 + margin, axis=-1)
+    d = np.asarray(xy, dtype=float) - [shape.x, shape.y]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
 
 
 def robot_obstacle_contact_bodies(model, data, obstacle_ids: np.ndarray) -> np.ndarray:
