@@ -2,12 +2,16 @@
 and the whole ``execute --mpc`` run.
 
     python bench/mpc_bench.py [--scenario slalom] [--duration 20] [--seed 0] [--parts planner,loop,execute]
-                              [--set mpc.replan_iterations=5 ...] [--out FILE.json]
+                              [--set mpc.replan_iterations=5 ...] [--variant NAME:KEY=V,KEY=V ...]
+                              [--out FILE.json]
 
 planner: one MPC run with the configured replans (mpc.replan_iterations, mpc.replan_samples,
 mpc.warm_start, polish.*); at every replan the same request is also planned as the thesis does (cold, 70
 iterations from scratch, no polish), so both are timed on identical inputs and their best rewards (same
 task) compared. Reports p50/p95 seconds of each and the configured - thesis reward difference.
+``--variant fast:mpc.polish_steps=30,mpc.polish_lr=0.5`` (repeatable) plans every request once more with
+those execute/plan keys on top of the configured ones: its seconds and its reward minus the configured
+plan's, on the same requests (the run itself follows the configured plans).
 loop: the same scenario with a planner that answers every request instantly with a replayed plan: what
 the loop costs without planning (simulation + policy + reference conversions + logging), as control
 steps per second and a real-time factor; the profile of one replan cycle by phase.
@@ -55,22 +59,54 @@ def _setup(args, warm: bool | None):
 
 
 class ComparingPlanner:
-    """Plans every request as configured (what the loop uses) and as the thesis does (for comparison)."""
+    """Plans every request as configured (what the loop uses), as the thesis does and with each variant
+    (for comparison); the loop gets the configured plan."""
 
-    def __init__(self, planner, thesis_planner):
+    def __init__(self, planner, thesis_planner, variants=None):
         self.planner, self.thesis = planner, thesis_planner
+        self.variants = dict(variants or {})
         self.horizon_steps = planner.horizon_steps
         self.rows = []
 
     def compile(self, start, goal):
-        return self.planner.compile(start, goal) + self.thesis.compile(start, goal)
+        secs = self.planner.compile(start, goal) + self.thesis.compile(start, goal)
+        return secs + sum(v.compile(start, goal) for v in self.variants.values())
 
     def plan(self, request):
         res, secs, was_warm = self.planner.plan(request)
         res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
-        self.rows.append({"warm": was_warm, "s": secs, "thesis_s": s_t, "reward": float(res.best_reward),
-                          "thesis_reward": float(res_t.best_reward)})
+        row = {"warm": was_warm, "s": secs, "thesis_s": s_t, "reward": float(res.best_reward),
+               "thesis_reward": float(res_t.best_reward)}
+        for name, v in self.variants.items():
+            res_v, s_v, _ = v.plan(request)
+            row[name] = (s_v, float(res_v.best_reward))
+        self.rows.append(row)
         return res, secs, was_warm
+
+
+def _mpc_planner(inp, sc, cfg, key):
+    from stages.execute.planning import MpcPlanner
+
+    pcfg, m = cfg["plan"], cfg["execute"]["mpc"]
+    return MpcPlanner(inp.model, sc, pcfg, key=key, replan_steps=int(m["replan_steps"]),
+                      replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
+                      warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
+                      fallback=bool(m["fallback"]))
+
+
+def _variants(args, sc, inp, key) -> dict:
+    """--variant NAME:KEY=V,KEY=V -> {name: MpcPlanner with those keys on top of --set}."""
+    from stages.execute import stage
+
+    out = {}
+    for spec in args.variant:
+        name, _, keys = spec.partition(":")
+        if not name or not keys or name in ("s", "thesis_s", "reward", "thesis_reward", "warm"):
+            raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
+        cfg = stage.resolve_config(sc, mode="mpc", sets=[*args.set, *keys.split(",")],
+                                   options={"seed": args.seed, "duration_s": args.duration})
+        out[name] = _mpc_planner(inp, sc, cfg, key)
+    return out
 
 
 def bench_planner(args) -> dict:
@@ -83,13 +119,10 @@ def bench_planner(args) -> dict:
     sc, cfg, inp = _setup(args, warm=None)
     ex, pcfg, m = cfg["execute"], cfg["plan"], cfg["execute"]["mpc"]
     key = jax.random.PRNGKey(int(ex["seed"]))
-    planner = MpcPlanner(inp.model, sc, pcfg, key=key, replan_steps=int(m["replan_steps"]),
-                         replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
-                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
-                         fallback=bool(m["fallback"]))
+    planner = _mpc_planner(inp, sc, cfg, key)
     thesis_cfg = {**pcfg, "iterations": 70, "polish": {**pcfg["polish"], "steps": 0}}
     thesis = MpcPlanner(inp.model, sc, thesis_cfg, key=key, replan_steps=int(m["replan_steps"]))
-    cp = ComparingPlanner(planner, thesis)
+    cp = ComparingPlanner(planner, thesis, _variants(args, sc, inp, key))
     t0 = time.perf_counter()
     out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, planner.horizon_steps), ex, joint_pos0=inp.joint_pos0)
     rows = cp.rows[1:]  # the first plans
@@ -104,6 +137,12 @@ def bench_planner(args) -> dict:
             "reward_minus_thesis": {"mean": float(np.mean(diff)) if diff else None,
                                     "median": float(np.median(diff)) if diff else None,
                                     "better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
+            "variants": {name: {"keys": spec.partition(":")[2], "replan": _pct([r[name][0] for r in rows]),
+                                "reward_minus_configured": {
+                                    "mean": float(np.mean([r[name][1] - r["reward"] for r in rows])) if rows else None,
+                                    "median": float(np.median([r[name][1] - r["reward"] for r in rows])) if rows else None}}
+                         for name, spec in ((s.partition(":")[0], s) for s in args.variant)},
+            "fallback_replans": planner.fallbacks,
             "rollout_goals_visited": out.metrics["goals_visited"], "rollout_fell": out.metrics["fell"],
             "wall_s": time.perf_counter() - t0}
 
@@ -186,6 +225,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--parts", default="planner,loop,execute")
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=V,KEY=V (planner part; repeatable)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     import jax

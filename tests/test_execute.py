@@ -248,6 +248,11 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
         stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=0"])
     with pytest.raises(UsageError, match="unknown config key"):
         stage.resolve_config(sc, mode="mpc", sets=["mpc.replan=3"])
+    pl = stage.resolve_config(sc, mode="mpc", sets=["mpc.polish_steps=7", "mpc.polish_lr=0.25"])["plan"]
+    assert pl["polish"]["steps"] == 7 and pl["polish"]["lr"] == 0.25  # MPC's polish sets the plan's
+    for bad in ("mpc.polish_lr=0", "mpc.polish_lr=-1"):
+        with pytest.raises(UsageError, match="mpc.polish_lr"):
+            stage.resolve_config(sc, mode="mpc", sets=[bad])
 
 
 def test_a_one_goal_sequence_counts_as_visited_when_reached():

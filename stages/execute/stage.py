@@ -31,7 +31,8 @@ Execute keys::
       warm_start: false    # replans start from the previous plan (stages.execute.planning)
       warm_std: 0.5        # standard deviation of the warm component
       warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
-      polish_steps: 100    # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
+      polish_steps: 60     # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
+      polish_lr: 0.4       # their learning rate (sets the plan's polish.lr)
       fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
@@ -92,7 +93,8 @@ def default_config() -> dict[str, Any]:
             "warm_start": False,
             "warm_std": 0.5,
             "warm_init": "encode",
-            "polish_steps": 100,
+            "polish_steps": 60,
+            "polish_lr": 0.4,
             "fallback": True,
             "blend_steps": 0,
         },
@@ -126,6 +128,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
     require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
             f"mpc.polish_steps must be an integer >= 0, got {m['polish_steps']!r}")
+    require(isinstance(m["polish_lr"], (int, float)) and m["polish_lr"] > 0,
+            f"mpc.polish_lr must be a number > 0, got {m['polish_lr']!r}")
     require(m["warm_init"] in ("shift", "encode"), f"mpc.warm_init must be shift or encode, got {m['warm_init']!r}")
     require(m["replan_samples"] == 0 or m["replan_samples"] >= 2,
             f"mpc.replan_samples must be 0 (the plan's samples) or >= 2, got {m['replan_samples']}")
@@ -143,8 +147,8 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
                    sets: list[str] | None = None, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """defaults <- scenario <- config file <- --set <- options (dotted keys, None skipped) for both
     configs. The plan config takes the scenario's settings for the kind of the VAE the run plans with;
-    in MPC the execute keys mpc.horizon_s / mpc.iterations / mpc.polish_steps set the plan's horizon_s,
-    iterations and polish.steps."""
+    in MPC the execute keys mpc.horizon_s / mpc.iterations / mpc.polish_* set the plan's horizon_s,
+    iterations and polish section."""
     ex_file, pl_file = split_overrides(load_file(config_file) if config_file else {})
     ex_set, pl_set = split_overrides(parse_set(sets))
     ex_opt, pl_opt = split_overrides(nest(options or {}))
@@ -161,7 +165,7 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     plan_opts: dict[str, Any] = {}
     if cfg["mode"] == "mpc":
         plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
-                     "polish": {"steps": cfg["mpc"]["polish_steps"]}}
+                     "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
         pcfg = merge(pcfg, part)
