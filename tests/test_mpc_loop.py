@@ -255,6 +255,7 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
 
     made = {}
     script = {}  # (iterations, samples) -> list of (violation steps, reward) answers in call order
+    seconds = {}  # (iterations, samples) -> the seconds each call reports (0 if not given)
 
     class ScriptedPlanner:
         def __init__(self, spec):
@@ -264,7 +265,8 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
             v, r = script[(self.spec.iterations, self.spec.samples_per_component)][self.calls]
             self.calls += 1
             return SimpleNamespace(violations={"obstacle_violation_steps": 0, "step_obstacle_violation_steps": v},
-                                   best_reward=r, tag=(self.spec.iterations, self.calls)), 0.0
+                                   best_reward=r, tag=(self.spec.iterations, self.calls)), \
+                seconds.get((self.spec.iterations, self.spec.samples_per_component), 0.0)
 
     monkeypatch.setattr(planning, "cached_planner", lambda model, spec: made.setdefault(
         (spec.iterations, spec.samples_per_component), ScriptedPlanner(spec)))
@@ -289,6 +291,17 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
     p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
                             replan_iterations=5, replan_samples=20, fallback=False)
     assert [p.plan(r)[0].tag for r in (first, later)] == [(70, 1), (5, 1)] and p.fallbacks == 0
+    # realtime (fallback_within_s = the replan interval): skipped while the first-budget plan is slower
+    # than the interval, planned again when it fits
+    for first_s, tags, counts in ((3.0, [(70, 1), (5, 1)], (0, 1)), (0.5, [(70, 1), (70, 2)], (1, 0))):
+        made.clear()
+        seconds[(70, 50)] = first_s
+        script[(70, 50)] = [(0, 0.0), (0, 1.0)]
+        script[(5, 20)] = [(3, 0.0)]
+        p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                                replan_iterations=5, replan_samples=20, fallback=True, fallback_within_s=1.0)
+        assert [p.plan(r)[0].tag for r in (first, later)] == tags
+        assert (p.fallbacks, p.fallbacks_skipped) == counts
 
 
 def test_blend_switch_moves_from_the_old_reference_to_the_new_plan():

@@ -288,6 +288,7 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     out["foothold_moves"] = int(sim.foothold_moves)
     out["fallback_replans"] = int(getattr(planner, "fallbacks", 0))
     out["fallback_replans_kept"] = int(getattr(planner, "fallbacks_kept", 0))
+    out["fallback_replans_skipped"] = int(getattr(planner, "fallbacks_skipped", 0))
     if hasattr(driver, "stats"):
         out.update(driver.stats())
     return ExecuteOutput(log, state.replans, out, scene, cfg, sim.model)

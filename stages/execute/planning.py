@@ -20,6 +20,11 @@ body into an obstacle (the planner's exact-geometry violation counts) is planned
 plan's budget (cold, the thesis's 70 iterations x 50 samples), and the better of the two is kept (fewer
 violation steps, then the higher reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
 they caused most of the foot-in-hole steps; the extra optimisation is paid only for those.
+``fallback_within_s`` (set by ``execute --realtime`` to the replan interval): the re-plan is skipped
+when the first plan took longer than that, i.e. when its answer could not come before the next replan
+slot. On the 2-core CPU (first plan about 10 s) a realtime slalom with the fallback reached 1 of 6 goals
+with 1663 collision steps (three 10-15 s re-plans, 35 missed slots); the robot walks on its old plan
+past its end meanwhile. The skipped re-plans are counted (``fallbacks_skipped``).
 """
 
 from __future__ import annotations
@@ -56,11 +61,15 @@ class MpcPlanner:
 
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
                  replan_iterations: int = 0, replan_samples: int = 0, warm_start: bool = False,
-                 warm_std: float = 0.5, warm_init: str = "encode", fallback: bool = False):
+                 warm_std: float = 0.5, warm_init: str = "encode", fallback: bool = False,
+                 fallback_within_s: float | None = None):
         self.model = model
         self.fallback = bool(fallback)
+        self.fallback_within_s = fallback_within_s
+        self.first_seconds: float | None = None  # wall time of the last first-budget plan
         self.fallbacks = 0  # replans planned again with the first plan's budget
         self.fallbacks_kept = 0  # ... whose second plan was kept
+        self.fallbacks_skipped = 0  # ... not planned again: the first plan's time did not fit fallback_within_s
         self.key = key
         self.scenario = scenario
         self.cfg = plan_cfg
@@ -143,15 +152,25 @@ class MpcPlanner:
         task = self.task(request.goal, request.old_ref, request.old_mask)
         warm = self.warm_init(request)
         planner = self.first if request.previous is None else self.replan
-        res, _ = planner.plan(request.start, task, key, warm=warm)
+        res, secs = planner.plan(request.start, task, key, warm=warm)
+        if planner is self.first:
+            self.first_seconds = secs
         if self.fallback and planner is not self.first and violation_steps(res) > 0:
+            if not self._fallback_fits():
+                self.fallbacks_skipped += 1
+                return res, time.perf_counter() - t0, warm is not None
             self.key, key2 = jax.random.split(self.key)
-            again, _ = self.first.plan(request.start, task, key2)
+            again, self.first_seconds = self.first.plan(request.start, task, key2)
             self.fallbacks += 1
             if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
                 res = again
                 self.fallbacks_kept += 1
         return res, time.perf_counter() - t0, warm is not None
+
+    def _fallback_fits(self) -> bool:
+        if self.fallback_within_s is None:
+            return True
+        return self.first_seconds is not None and self.first_seconds <= self.fallback_within_s
 
 
 def violation_steps(result: Any) -> int:

@@ -34,6 +34,7 @@ Execute keys::
       polish_steps: 60     # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
       polish_lr: 0.4       # their learning rate (sets the plan's polish.lr)
       fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
+                           # (--realtime: only where the first plan took less than the replan interval)
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
@@ -276,7 +277,9 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
     planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
                          replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
                          warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
-                         fallback=bool(m["fallback"]))
+                         fallback=bool(m["fallback"]),
+                         # realtime: a fallback re-plan that cannot finish before the next slot is skipped
+                         fallback_within_s=int(m["replan_steps"]) * CONTROL_DT if m["delay_mode"] == "realtime" else None)
     settings = mpc_settings(cfg, planner.horizon_steps)
     driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,
