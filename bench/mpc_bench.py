@@ -77,41 +77,37 @@ class ComparingPlanner:
         res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
         row = {"warm": was_warm, "s": secs, "thesis_s": s_t, "reward": float(res.best_reward),
                "thesis_reward": float(res_t.best_reward)}
+        row["variants"] = {}
         for name, v in self.variants.items():
             res_v, s_v, _ = v.plan(request)
-            row[name] = (s_v, float(res_v.best_reward))
+            row["variants"][name] = (s_v, float(res_v.best_reward))
         self.rows.append(row)
         return res, secs, was_warm
 
 
-def _mpc_planner(inp, sc, cfg, key):
-    from stages.execute.planning import MpcPlanner
-
-    pcfg, m = cfg["plan"], cfg["execute"]["mpc"]
-    return MpcPlanner(inp.model, sc, pcfg, key=key, replan_steps=int(m["replan_steps"]),
-                      replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
-                      warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
-                      fallback=bool(m["fallback"]))
-
-
-def _variants(args, sc, inp, key) -> dict:
-    """--variant NAME:KEY=V,KEY=V -> {name: MpcPlanner with those keys on top of --set}."""
-    from stages.execute import stage
-
+def _variant_keys(args) -> dict:
+    """--variant NAME:KEY=V,KEY=V -> {name: [KEY=V, ...]}."""
     out = {}
     for spec in args.variant:
         name, _, keys = spec.partition(":")
-        if not name or not keys or name in ("s", "thesis_s", "reward", "thesis_reward", "warm"):
+        if not name or not keys:
             raise SystemExit(f"--variant {spec!r}: expected NAME:KEY=VALUE[,KEY=VALUE]")
-        cfg = stage.resolve_config(sc, mode="mpc", sets=[*args.set, *keys.split(",")],
-                                   options={"seed": args.seed, "duration_s": args.duration})
-        out[name] = _mpc_planner(inp, sc, cfg, key)
+        out[name] = keys.split(",")
     return out
+
+
+def _variant_report(name, keys, rows) -> dict:
+    """One variant's replan seconds and its reward minus the configured plan's, over the replans."""
+    diff = [r["variants"][name][1] - r["reward"] for r in rows]
+    return {"keys": ",".join(keys), "replan": _pct([r["variants"][name][0] for r in rows]),
+            "reward_minus_configured": {"mean": float(np.mean(diff)) if diff else None,
+                                        "median": float(np.median(diff)) if diff else None}}
 
 
 def bench_planner(args) -> dict:
     import jax
 
+    from stages.execute import stage
     from stages.execute.mpc import run_mpc
     from stages.execute.planning import MpcPlanner
     from stages.execute.stage import mpc_settings
@@ -119,10 +115,15 @@ def bench_planner(args) -> dict:
     sc, cfg, inp = _setup(args, warm=None)
     ex, pcfg, m = cfg["execute"], cfg["plan"], cfg["execute"]["mpc"]
     key = jax.random.PRNGKey(int(ex["seed"]))
-    planner = _mpc_planner(inp, sc, cfg, key)
+    planner = stage.mpc_planner(inp.model, sc, cfg)
     thesis_cfg = {**pcfg, "iterations": 70, "polish": {**pcfg["polish"], "steps": 0}}
     thesis = MpcPlanner(inp.model, sc, thesis_cfg, key=key, replan_steps=int(m["replan_steps"]))
-    cp = ComparingPlanner(planner, thesis, _variants(args, sc, inp, key))
+    variant_keys = _variant_keys(args)
+    opts = {"seed": args.seed, "duration_s": args.duration}
+    variants = {name: stage.mpc_planner(inp.model, sc, stage.resolve_config(sc, mode="mpc", sets=[*args.set, *keys],
+                                                                            options=opts))
+                for name, keys in variant_keys.items()}
+    cp = ComparingPlanner(planner, thesis, variants)
     t0 = time.perf_counter()
     out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, planner.horizon_steps), ex, joint_pos0=inp.joint_pos0)
     rows = cp.rows[1:]  # the first plans
@@ -137,11 +138,7 @@ def bench_planner(args) -> dict:
             "reward_minus_thesis": {"mean": float(np.mean(diff)) if diff else None,
                                     "median": float(np.median(diff)) if diff else None,
                                     "better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
-            "variants": {name: {"keys": spec.partition(":")[2], "replan": _pct([r[name][0] for r in rows]),
-                                "reward_minus_configured": {
-                                    "mean": float(np.mean([r[name][1] - r["reward"] for r in rows])) if rows else None,
-                                    "median": float(np.median([r[name][1] - r["reward"] for r in rows])) if rows else None}}
-                         for name, spec in ((s.partition(":")[0], s) for s in args.variant)},
+            "variants": {name: _variant_report(name, keys, rows) for name, keys in variant_keys.items()},
             "fallback_replans": planner.fallbacks,
             "rollout_goals_visited": out.metrics["goals_visited"], "rollout_fell": out.metrics["fell"],
             "wall_s": time.perf_counter() - t0}

@@ -156,21 +156,26 @@ class MpcPlanner:
         if planner is self.first:
             self.first_seconds = secs
         if self.fallback and planner is not self.first and violation_steps(res) > 0:
-            if not self._fallback_fits():
+            if self._fallback_fits():
+                res = self._plan_again(request, task, res)
+            else:
                 self.fallbacks_skipped += 1
-                return res, time.perf_counter() - t0, warm is not None
-            self.key, key2 = jax.random.split(self.key)
-            again, self.first_seconds = self.first.plan(request.start, task, key2)
-            self.fallbacks += 1
-            if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
-                res = again
-                self.fallbacks_kept += 1
         return res, time.perf_counter() - t0, warm is not None
 
     def _fallback_fits(self) -> bool:
         if self.fallback_within_s is None:
             return True
         return self.first_seconds is not None and self.first_seconds <= self.fallback_within_s
+
+    def _plan_again(self, request: Any, task: Any, res: Any) -> Any:
+        """The fallback: plan cold with the first plan's budget; the better of the two plans."""
+        self.key, key = jax.random.split(self.key)
+        again, self.first_seconds = self.first.plan(request.start, task, key)
+        self.fallbacks += 1
+        if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
+            self.fallbacks_kept += 1
+            return again
+        return res
 
 
 def violation_steps(result: Any) -> int:

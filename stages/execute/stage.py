@@ -258,6 +258,17 @@ def mpc_settings(cfg: dict[str, Any], horizon_steps: int) -> MpcSettings:
                        replan_on_goal=bool(m["replan_on_goal"]), blend_steps=int(m["blend_steps"]))
 
 
+def mpc_planner(model: Any, sc: Scenario, cfg: dict[str, Any]) -> MpcPlanner:
+    """The MPC run's planner from a resolved config (:func:`resolve_config`), seeded by its ``seed``."""
+    m = cfg["execute"]["mpc"]
+    return MpcPlanner(model, sc, cfg["plan"], key=jax.random.PRNGKey(int(cfg["execute"]["seed"])),
+                      replan_steps=int(m["replan_steps"]), replan_iterations=int(m["replan_iterations"]),
+                      replan_samples=int(m["replan_samples"]), warm_start=bool(m["warm_start"]),
+                      warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]), fallback=bool(m["fallback"]),
+                      # realtime: a fallback re-plan that cannot finish before the next slot is skipped
+                      fallback_within_s=int(m["replan_steps"]) * CONTROL_DT if m["delay_mode"] == "realtime" else None)
+
+
 def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> ExecuteOutput:
     """Run one execution. cfg: :func:`resolve_config`'s result; inputs: :func:`load_inputs`'s."""
     ex, pcfg, sc = cfg["execute"], cfg["plan"], inputs.scenario
@@ -273,14 +284,8 @@ def run(cfg: dict[str, Any], inputs: Inputs, *, progress: Any = None) -> Execute
         out = run_open_loop(inputs.policy, sc, inputs.start, plan_abs, ex, joint_pos0=inputs.joint_pos0,
                             plan_seconds=secs, progress=progress)
         return out
-    m = ex["mpc"]
-    planner = MpcPlanner(inputs.model, sc, pcfg, key=jax.random.PRNGKey(int(ex["seed"])), replan_steps=int(m["replan_steps"]),
-                         replan_iterations=int(m["replan_iterations"]), replan_samples=int(m["replan_samples"]),
-                         warm_start=bool(m["warm_start"]), warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]),
-                         fallback=bool(m["fallback"]),
-                         # realtime: a fallback re-plan that cannot finish before the next slot is skipped
-                         fallback_within_s=int(m["replan_steps"]) * CONTROL_DT if m["delay_mode"] == "realtime" else None)
+    planner = mpc_planner(inputs.model, sc, cfg)
     settings = mpc_settings(cfg, planner.horizon_steps)
-    driver = RealtimeDriver(planner, settings) if m["delay_mode"] == "realtime" else None
+    driver = RealtimeDriver(planner, settings) if ex["mpc"]["delay_mode"] == "realtime" else None
     return run_mpc(inputs.policy, sc, inputs.start, planner, settings, ex, joint_pos0=inputs.joint_pos0,
                    driver=driver, progress=progress)
