@@ -2,13 +2,14 @@
 and the whole ``execute --mpc`` run.
 
     python bench/mpc_bench.py [--scenario slalom] [--duration 20] [--seed 0] [--parts planner,loop,execute]
-                              [--set mpc.replan_iterations=5 ...] [--variant NAME:KEY=V,KEY=V ...]
+                              [--set mpc.replan_iterations=5 ...] [--variant NAME:KEY=V,KEY=V ...] [--no-thesis]
                               [--out FILE.json]
 
 planner: one MPC run with the configured replans (mpc.replan_iterations, mpc.replan_samples,
 mpc.warm_start, polish.*); at every replan the same request is also planned as the thesis does (cold, 70
 iterations from scratch, no polish), so both are timed on identical inputs and their best rewards (same
-task) compared. Reports p50/p95 seconds of each and the configured - thesis reward difference.
+task) compared (``--no-thesis`` skips that). Reports p50/p95 seconds of each and the configured - thesis
+reward difference, and how many configured plans still violate an obstacle or hole.
 ``--variant fast:mpc.polish_steps=30,mpc.polish_lr=0.5`` (repeatable) plans every request once more with
 those execute/plan keys on top of the configured ones: its seconds and its reward minus the configured
 plan's, on the same requests (the run itself follows the configured plans).
@@ -58,6 +59,12 @@ def _setup(args, warm: bool | None):
     return sc, cfg, stage.load_inputs(sc, cfg)
 
 
+def violation_steps(res) -> int:
+    from stages.execute.planning import violation_steps as v
+
+    return v(res)
+
+
 class ComparingPlanner:
     """Plans every request as configured (what the loop uses), as the thesis does and with each variant
     (for comparison); the loop gets the configured plan."""
@@ -69,18 +76,19 @@ class ComparingPlanner:
         self.rows = []
 
     def compile(self, start, goal):
-        secs = self.planner.compile(start, goal) + self.thesis.compile(start, goal)
+        secs = self.planner.compile(start, goal) + (self.thesis.compile(start, goal) if self.thesis else 0.0)
         return secs + sum(v.compile(start, goal) for v in self.variants.values())
 
     def plan(self, request):
         res, secs, was_warm = self.planner.plan(request)
-        res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
-        row = {"warm": was_warm, "s": secs, "thesis_s": s_t, "reward": float(res.best_reward),
-               "thesis_reward": float(res_t.best_reward)}
+        row = {"warm": was_warm, "s": secs, "reward": float(res.best_reward), "violation_steps": violation_steps(res)}
+        if self.thesis is not None:
+            res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
+            row.update(thesis_s=s_t, thesis_reward=float(res_t.best_reward))
         row["variants"] = {}
         for name, v in self.variants.items():
             res_v, s_v, _ = v.plan(request)
-            row["variants"][name] = (s_v, float(res_v.best_reward))
+            row["variants"][name] = (s_v, float(res_v.best_reward), violation_steps(res_v))
         self.rows.append(row)
         return res, secs, was_warm
 
@@ -101,7 +109,10 @@ def _variant_report(name, keys, rows) -> dict:
     diff = [r["variants"][name][1] - r["reward"] for r in rows]
     return {"keys": ",".join(keys), "replan": _pct([r["variants"][name][0] for r in rows]),
             "reward_minus_configured": {"mean": float(np.mean(diff)) if diff else None,
-                                        "median": float(np.median(diff)) if diff else None}}
+                                        "median": float(np.median(diff)) if diff else None},
+            # plans whose best plan has the body in an obstacle or a foot in a hole (exact geometry), and their steps
+            "violating_plans": sum(r["variants"][name][2] > 0 for r in rows),
+            "violation_steps": sum(r["variants"][name][2] for r in rows)}
 
 
 def bench_planner(args) -> dict:
@@ -117,7 +128,8 @@ def bench_planner(args) -> dict:
     key = jax.random.PRNGKey(int(ex["seed"]))
     planner = stage.mpc_planner(inp.model, sc, cfg)
     thesis_cfg = {**pcfg, "iterations": 70, "polish": {**pcfg["polish"], "steps": 0}}
-    thesis = MpcPlanner(inp.model, sc, thesis_cfg, key=key, replan_steps=int(m["replan_steps"]))
+    thesis = None if args.no_thesis else MpcPlanner(inp.model, sc, thesis_cfg, key=key,
+                                                     replan_steps=int(m["replan_steps"]))
     variant_keys = _variant_keys(args)
     opts = {"seed": args.seed, "duration_s": args.duration}
     variants = {name: stage.mpc_planner(inp.model, sc, stage.resolve_config(sc, mode="mpc", sets=[*args.set, *keys],
@@ -127,19 +139,21 @@ def bench_planner(args) -> dict:
     t0 = time.perf_counter()
     out = run_mpc(inp.policy, sc, inp.start, cp, mpc_settings(cfg, planner.horizon_steps), ex, joint_pos0=inp.joint_pos0)
     rows = cp.rows[1:]  # the first plans
-    diff = [r["reward"] - r["thesis_reward"] for r in rows]
+    diff = [r["reward"] - r["thesis_reward"] for r in rows if "thesis_reward" in r]
     return {"scenario": sc.name, "duration_s": ex["duration_s"], "first_iterations": pcfg["iterations"],
             "samples": pcfg["samples"], "components": pcfg["components"],
             "replan_iterations": m["replan_iterations"] or pcfg["iterations"],
             "replan_samples": m["replan_samples"] or pcfg["samples"], "warm_start": m["warm_start"],
             "polish": pcfg["polish"], "replans": len(rows),
             "first_plan_s": cp.rows[0]["s"], "replan": _pct([r["s"] for r in rows]),
-            "thesis_replan": _pct([r["thesis_s"] for r in rows]),
+            "thesis_replan": _pct([r["thesis_s"] for r in rows if "thesis_s" in r]),
             "reward_minus_thesis": {"mean": float(np.mean(diff)) if diff else None,
                                     "median": float(np.median(diff)) if diff else None,
                                     "better_fraction": float(np.mean(np.asarray(diff) > 0)) if diff else None},
             "variants": {name: _variant_report(name, keys, rows) for name, keys in variant_keys.items()},
             "fallback_replans": planner.fallbacks,
+            "violating_plans": sum(r["violation_steps"] > 0 for r in rows),
+            "violation_steps": sum(r["violation_steps"] for r in rows),
             "rollout_goals_visited": out.metrics["goals_visited"], "rollout_fell": out.metrics["fell"],
             "wall_s": time.perf_counter() - t0}
 
@@ -222,6 +236,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--parts", default="planner,loop,execute")
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--no-thesis", action="store_true", help="planner: skip the thesis-budget comparison plan")
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=V,KEY=V (planner part; repeatable)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()

@@ -253,6 +253,12 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
     for bad in ("mpc.polish_lr=0", "mpc.polish_lr=-1"):
         with pytest.raises(UsageError, match="mpc.polish_lr"):
             stage.resolve_config(sc, mode="mpc", sets=[bad])
+    for bad in ("mpc.fallback_iterations=-1", "mpc.fallback_iterations=2.5"):
+        with pytest.raises(UsageError, match="mpc.fallback_iterations"):
+            stage.resolve_config(sc, mode="mpc", sets=[bad])
+    for bad in ("mpc.context_clip=-1", "mpc.context_clip=nan"):
+        with pytest.raises(UsageError, match="mpc.context_clip"):
+            stage.resolve_config(sc, mode="mpc", sets=[bad])
 
 
 def test_a_one_goal_sequence_counts_as_visited_when_reached():

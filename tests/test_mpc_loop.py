@@ -302,6 +302,18 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
                                 replan_iterations=5, replan_samples=20, fallback=True, fallback_within_s=1.0)
         assert [p.plan(r)[0].tag for r in (first, later)] == tags
         assert (p.fallbacks, p.fallbacks_skipped) == counts
+    # a cheaper fallback (fallback_iterations 20): its own planner, and in realtime its expected time is the
+    # first plan's scaled by 20/70 until one has run, then the last one's
+    made.clear()
+    seconds[(70, 50)], seconds[(20, 50)] = 2.8, 1.4  # first expected 2.8 s * 20 / 70 = 0.8 s: fits; then 1.4 s: not
+    script[(70, 50)] = [(0, 0.0)]
+    script[(20, 50)] = [(0, 5.0), (0, 6.0)]
+    script[(5, 20)] = [(3, 0.0), (3, 0.0), (3, 0.0)]
+    p = planning.MpcPlanner(model, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
+                            replan_iterations=5, replan_samples=20, fallback=True, fallback_iterations=20,
+                            fallback_within_s=1.0)
+    assert [p.plan(r)[0].tag for r in (first, later, later)] == [(70, 1), (20, 1), (5, 2)]
+    assert (p.fallbacks, p.fallbacks_kept, p.fallbacks_skipped) == (1, 1, 1)
 
 
 def test_blend_switch_moves_from_the_old_reference_to_the_new_plan():
@@ -342,3 +354,28 @@ def test_the_loop_blends_a_new_plan_in_when_asked():
         # reference step k = plan step k - 1; the plan is applied at its step 15: plan steps 15.. = ref 16..
         dx = np.asarray(ref.base_pos)[16:19, 0] - first.base_pos[15:18, 0]
         assert dx == pytest.approx(expect, abs=1e-6)
+
+
+def test_context_clip_bounds_the_decoder_context_but_not_contacts_or_the_measured_state():
+    """mpc.context_clip: a replan's decoder context is clipped to the VAE's training mean +- k std (the
+    policy's roll and pitch of a few hundredths of a radian are tens of std outside the dataset's); the
+    contact columns and the measured absolute state are left as they are; off for k = 0 or without
+    context statistics (spline VAE)."""
+    from stages.execute.planning import clip_context, context_bounds
+    from stages.robot.representation import CONTACT, CTX_DIM
+    from stages.vae.api import StartState
+
+    mean, std = np.zeros(CTX_DIM, np.float32), np.full(CTX_DIM, 0.1, np.float32)
+    model = SimpleNamespace(norm=SimpleNamespace(mean=mean, std=std))
+    assert context_bounds(model, 0.0) is None and context_bounds(SimpleNamespace(), 3.0) is None
+    lo, hi = context_bounds(model, 3.0)
+    ctx = np.full((2, CTX_DIM), 5.0, np.float32)
+    ctx[:, 3] = -2.0  # roll far below
+    start = StartState(ctx, np.zeros(22, np.float32), np.ones(3, np.float32), np.full(3, 0.5, np.float32),
+                       np.zeros((4, 3), np.float32), np.ones(4, np.float32))
+    out = clip_context(start, lo, hi)
+    np.testing.assert_allclose(out.context[:, 0], 0.3, rtol=1e-6)
+    np.testing.assert_allclose(out.context[:, 3], -0.3, rtol=1e-6)
+    assert np.all(out.context[:, CONTACT] == 5.0)  # contacts untouched
+    assert np.all(out.base_rpy == 0.5) and np.all(out.base_pos == 1.0)  # the measured state as it was
+    assert np.all(start.context[:, 0] == 5.0)  # the input is not modified

@@ -16,12 +16,14 @@ than the final GMM's); the other components are drawn from the prior as in a col
 optimisation can still leave the old solution. A model without an encoder always plans cold.
 
 Fallback (ours, ``fallback``): a replan whose best plan still puts a foot into a step obstacle or the
-body into an obstacle (the planner's exact-geometry violation counts) is planned again with the first
-plan's budget (cold, the thesis's 70 iterations x 50 samples), and the better of the two is kept (fewer
-violation steps, then the higher reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
+body into an obstacle (the planner's exact-geometry violation counts) is planned again, cold, with the
+first plan's samples and ``fallback_iterations`` GMMVI iterations (0: the first plan's, the thesis's 70
+iterations x 50 samples), and the better of the two is kept (fewer violation steps, then the higher
+reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
 they caused most of the foot-in-hole steps; the extra optimisation is paid only for those.
 ``fallback_within_s`` (set by ``execute --realtime`` to the replan interval): the re-plan is skipped
-when the first plan took longer than that, i.e. when its answer could not come before the next replan
+when it is expected to take longer than that (the last fallback's time, else the first plan's scaled by
+the iteration counts), i.e. when its answer could not come before the next replan
 slot. On the 2-core CPU (first plan about 10 s) a realtime slalom with the fallback reached 1 of 6 goals
 with 1663 collision steps (three 10-15 s re-plans, 35 missed slots); the robot walks on its old plan
 past its end meanwhile. The skipped re-plans are counted (``fallbacks_skipped``).
@@ -39,6 +41,7 @@ import numpy as np
 
 from stages.plan.planner import Planner, WarmStart, build_task
 from stages.plan.stage import horizon_steps, planner_spec
+from stages.robot.representation import CONTACT
 from stages.vae.api import StartState
 
 #: compiled planners of this process, by (model, spec): runs in one process (``gmmloco eval`` workers)
@@ -62,11 +65,14 @@ class MpcPlanner:
     def __init__(self, model: Any, scenario: Any, plan_cfg: dict[str, Any], *, key: Any, replan_steps: int,
                  replan_iterations: int = 0, replan_samples: int = 0, warm_start: bool = False,
                  warm_std: float = 0.5, warm_init: str = "encode", fallback: bool = False,
-                 fallback_within_s: float | None = None):
+                 fallback_iterations: int = 0, fallback_within_s: float | None = None,
+                 context_clip: float = 0.0):
         self.model = model
+        self._clip = context_bounds(model, context_clip)
         self.fallback = bool(fallback)
         self.fallback_within_s = fallback_within_s
-        self.first_seconds: float | None = None  # wall time of the last first-budget plan
+        self.first_seconds: float | None = None  # wall time of the first plan
+        self.fallback_seconds: float | None = None  # wall time of the last fallback re-plan
         self.fallbacks = 0  # replans planned again with the first plan's budget
         self.fallbacks_kept = 0  # ... whose second plan was kept
         self.fallbacks_skipped = 0  # ... not planned again: the first plan's time did not fit fallback_within_s
@@ -85,6 +91,9 @@ class MpcPlanner:
             spec, iterations=min(int(replan_iterations) or spec.iterations, spec.iterations),
             samples_per_component=min(int(replan_samples) or spec.samples_per_component, spec.samples_per_component))
         self.replan = cached_planner(model, replan_spec)
+        # the fallback: cold, the first plan's samples, fallback_iterations GMMVI iterations (0: the first plan's)
+        self.again = cached_planner(model, dataclasses.replace(
+            spec, iterations=min(int(fallback_iterations) or spec.iterations, spec.iterations)))
         if self.warm_start:
             n = model.steps_per_latent
             self._enc_windows = max(0, (T - int(replan_steps)) // n)
@@ -139,6 +148,8 @@ class MpcPlanner:
         secs = self.first.compile(start, task, key)
         dummy = WarmStart(np.zeros(self.replan.dim, np.float32), np.float32(self.warm_std)) if self.warm_start else None
         secs += self.replan.compile(start, task, key, warm=dummy)  # 0 when it is the first plan's, compiled
+        if self.fallback:
+            secs += self.again.compile(start, task, key)
         if self.warm_start:
             t0 = time.perf_counter()
             self._encode(jnp.zeros((self._enc_windows * self.model.steps_per_latent, 22), jnp.float32),
@@ -150,6 +161,8 @@ class MpcPlanner:
         self.key, key = jax.random.split(self.key)
         t0 = time.perf_counter()
         task = self.task(request.goal, request.old_ref, request.old_mask)
+        if self._clip is not None:
+            request = request._replace(start=clip_context(request.start, *self._clip))
         warm = self.warm_init(request)
         planner = self.first if request.previous is None else self.replan
         res, secs = planner.plan(request.start, task, key, warm=warm)
@@ -163,19 +176,41 @@ class MpcPlanner:
         return res, time.perf_counter() - t0, warm is not None
 
     def _fallback_fits(self) -> bool:
+        """Whether a fallback re-plan is expected to finish within ``fallback_within_s``: the last one's
+        time, else the first plan's scaled by the iteration counts."""
         if self.fallback_within_s is None:
             return True
-        return self.first_seconds is not None and self.first_seconds <= self.fallback_within_s
+        expect = self.fallback_seconds
+        if expect is None and self.first_seconds is not None:
+            expect = self.first_seconds * self.again.spec.iterations / self.first.spec.iterations
+        return expect is not None and expect <= self.fallback_within_s
 
     def _plan_again(self, request: Any, task: Any, res: Any) -> Any:
-        """The fallback: plan cold with the first plan's budget; the better of the two plans."""
+        """The fallback: plan cold with the fallback budget; the better of the two plans."""
         self.key, key = jax.random.split(self.key)
-        again, self.first_seconds = self.first.plan(request.start, task, key)
+        again, self.fallback_seconds = self.again.plan(request.start, task, key)
         self.fallbacks += 1
         if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
             self.fallbacks_kept += 1
             return again
         return res
+
+
+def context_bounds(model: Any, k: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(low, high) [35] of the context columns the decoder saw in training, mean +- k std (contact columns
+    unbounded); None when k <= 0 or the model has no context statistics (the spline VAE)."""
+    norm = getattr(model, "norm", None)
+    if k <= 0 or norm is None or not hasattr(norm, "mean"):
+        return None
+    mean, std = np.asarray(norm.mean, np.float32), np.asarray(norm.std, np.float32)
+    lo, hi = mean - k * std, mean + k * std
+    lo[CONTACT], hi[CONTACT] = -np.inf, np.inf
+    return lo, hi
+
+
+def clip_context(start: StartState, lo: np.ndarray, hi: np.ndarray) -> StartState:
+    """The start with its decoder context clipped into [lo, hi] (the measured state stays as it is)."""
+    return start._replace(context=np.clip(np.asarray(start.context, np.float32), lo, hi))
 
 
 def violation_steps(result: Any) -> int:

@@ -33,8 +33,10 @@ Execute keys::
       warm_init: encode    # encode: the rest of the previous plan re-encoded; shift: its latents moved on
       polish_steps: 60     # Adam steps refining the final samples of every MPC plan (sets the plan's polish.steps)
       polish_lr: 0.4       # their learning rate (sets the plan's polish.lr)
-      fallback: true       # a replan whose plan violates an obstacle or hole is planned again with the first plan's budget
-                           # (--realtime: only where the first plan took less than the replan interval)
+      fallback: true       # a replan whose plan violates an obstacle or hole is planned again, cold, with the first
+                           # plan's samples (--realtime: only where that is expected to finish within the replan interval)
+      fallback_iterations: 0  # GMMVI iterations of that re-plan (0: the first plan's, mpc.iterations)
+      context_clip: 0.0    # > 0: the decoder context of a replan clipped to the VAE's training mean +- this many std
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
@@ -97,6 +99,8 @@ def default_config() -> dict[str, Any]:
             "polish_steps": 60,
             "polish_lr": 0.4,
             "fallback": True,
+            "fallback_iterations": 0,
+            "context_clip": 0.0,
             "blend_steps": 0,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
@@ -126,6 +130,10 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
     require(m["iterations"] >= 1 and m["replan_iterations"] >= 0,
             "mpc.iterations must be >= 1 and mpc.replan_iterations >= 0 (0: as iterations)")
+    require(isinstance(m["context_clip"], (int, float)) and m["context_clip"] >= 0,
+            f"mpc.context_clip must be a number >= 0 (0: off), got {m['context_clip']!r}")
+    require(isinstance(m["fallback_iterations"], int) and m["fallback_iterations"] >= 0,
+            f"mpc.fallback_iterations must be an integer >= 0 (0: as mpc.iterations), got {m['fallback_iterations']!r}")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
     require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
             f"mpc.polish_steps must be an integer >= 0, got {m['polish_steps']!r}")
@@ -265,6 +273,7 @@ def mpc_planner(model: Any, sc: Scenario, cfg: dict[str, Any]) -> MpcPlanner:
                       replan_steps=int(m["replan_steps"]), replan_iterations=int(m["replan_iterations"]),
                       replan_samples=int(m["replan_samples"]), warm_start=bool(m["warm_start"]),
                       warm_std=float(m["warm_std"]), warm_init=str(m["warm_init"]), fallback=bool(m["fallback"]),
+                      fallback_iterations=int(m["fallback_iterations"]), context_clip=float(m["context_clip"]),
                       # realtime: a fallback re-plan that cannot finish before the next slot is skipped
                       fallback_within_s=int(m["replan_steps"]) * CONTROL_DT if m["delay_mode"] == "realtime" else None)
 
