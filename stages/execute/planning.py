@@ -15,12 +15,26 @@ ones dropped. That vector is the mean of component 0, whose standard deviation i
 than the final GMM's); the other components are drawn from the prior as in a cold start, so the
 optimisation can still leave the old solution. A model without an encoder always plans cold.
 
+Context clip (ours, ``context_clip``, execute key ``mpc.context_clip``): the autoregressive VAE decodes
+from the last two measured steps in its context form, and its training data came from a model-based
+controller that keeps the body flat (dataset roll / pitch std 0.002 / 0.003 rad, base height std 1.2
+cm). The policy walks with 0.03-0.09 rad of roll and pitch: 10-45 std outside anything the decoder has
+seen. From such contexts every plan of a replan (the 5 x 20 replans, the polish, and the thesis's 70 x 50
+alike) had feet sliding through the whole horizon (Crosswalk seed 1 at 5 s: reward -181 k, of it -164 k
+slip and -11 k latents out of range, against -5 k to -20 k normally); the policy then lagged, and the next
+context was worse. With ``context_clip`` k > 0 every plan's decoder context is clipped to the training
+mean +- k std per column (contacts untouched); the measured absolute state (where the plan starts) is
+unchanged. Default 3 (execute config); measured in examples/scenarios/README.md ("Context clip").
+
 Fallback (ours, ``fallback``): a replan whose best plan still puts a foot into a step obstacle or the
 body into an obstacle (the planner's exact-geometry violation counts) is planned again, cold, with the
 first plan's samples and ``fallback_iterations`` GMMVI iterations (0: the first plan's, the thesis's 70
 iterations x 50 samples), and the better of the two is kept (fewer violation steps, then the higher
 reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
-they caused most of the foot-in-hole steps; the extra optimisation is paid only for those.
+they caused most of the foot-in-hole steps; the extra optimisation is paid only for those. The execute
+default is 20 iterations: with the context clip, Crosswalk success was the same as with 70 (tuning seeds
+0-5 5 of 6 both; held-out 100-119 16 vs 15 of 20, 5 fallbacks in 880 replans either way) and the
+longest replan 4.9 s instead of 13.0 s (2-core CPU, 2 eval workers).
 ``fallback_within_s`` (set by ``execute --realtime`` to the replan interval): the re-plan is skipped
 when it is expected to take longer than that (the last fallback's time, else the first plan's scaled by
 the iteration counts), i.e. when its answer could not come before the next replan

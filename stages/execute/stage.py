@@ -35,8 +35,8 @@ Execute keys::
       polish_lr: 0.4       # their learning rate (sets the plan's polish.lr)
       fallback: true       # a replan whose plan violates an obstacle or hole is planned again, cold, with the first
                            # plan's samples (--realtime: only where that is expected to finish within the replan interval)
-      fallback_iterations: 0  # GMMVI iterations of that re-plan (0: the first plan's, mpc.iterations)
-      context_clip: 0.0    # > 0: the decoder context of a replan clipped to the VAE's training mean +- this many std
+      fallback_iterations: 20 # GMMVI iterations of that re-plan (0: the first plan's, mpc.iterations)
+      context_clip: 3.0    # every plan's decoder context clipped to the VAE's training mean +- this many std (0: off)
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
@@ -99,8 +99,8 @@ def default_config() -> dict[str, Any]:
             "polish_steps": 60,
             "polish_lr": 0.4,
             "fallback": True,
-            "fallback_iterations": 0,
-            "context_clip": 0.0,
+            "fallback_iterations": 20,
+            "context_clip": 3.0,
             "blend_steps": 0,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
