@@ -10,8 +10,13 @@ a seed and a validated parameter schema (``--family-set key=value``).
 A family's draw for a seed is a scenario mapping in the schema of :mod:`stages.plan.scenario` (start,
 goals, obstacles, step_obstacles, horizon, MPC duration), so it can be written out as a normal scenario
 file and replayed with ``gmmloco plan/execute --scenario FILE``. The planner settings are not the
-family's: in MPC mode a scene carries those of the built-in ``two_goal_mpc`` scenario (the thesis's 4.4
-MPC overrides, Table A.14), in open loop none (the plan defaults of Tables A.10-A.13).
+family's: in MPC mode a scene carries those of the built-in ``crosswalk`` scenario (the thesis's 4.4
+MPC overrides, Table A.14, with the hole terms measured for crossing holes: ``step_obs_avoid_feet``
+2.5e4 and the (2, 4, 6) hole potential; the same as ``two_goal_mpc``'s apart from those, which act only
+where a scene has holes), in open loop none (the plan defaults of Tables A.10-A.13). With
+``two_goal_mpc``'s (8000, (2, 4)) random_holes MPC succeeded in 0 of 8 tuning seeds 0-7 (291 foot-in-hole
+steps) and 0 of 4 held-out seeds 100-103; with Crosswalk's in 2 of 8 (63 steps; 2 runs missed the goal)
+and 2 of 4 (2-core CPU, 2026-12-17).
 
 Every scene is feasible by construction: the generator draws until :func:`check` passes (at most
 ``MAX_DRAWS`` draws, deterministic for a seed):
@@ -42,7 +47,7 @@ from stages.eval import geometry as G
 
 MAX_DRAWS = 500
 #: built-in scenario whose planner sections (weights, tolerances, collision, iterations, mpc) MPC scenes use
-MPC_BASE = "two_goal_mpc"
+MPC_BASE = "crosswalk"
 _PLANNER_SECTIONS = ("vae", "iterations", "weights", "tolerances", "goal_distance", "collision", "algorithm")
 _DIGITS = 4  # coordinates are rounded to 0.1 mm so a written scene replays exactly
 
