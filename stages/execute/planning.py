@@ -30,15 +30,13 @@ Fallback (ours, ``fallback``): a replan whose best plan still puts a foot into a
 body into an obstacle (the planner's exact-geometry violation counts) is planned again, cold, with the
 first plan's samples and ``fallback_iterations`` GMMVI iterations (0: the first plan's, the thesis's 70
 iterations x 50 samples), and the better of the two is kept (fewer violation steps, then the higher
-reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and
-they caused most of the foot-in-hole steps; the extra optimisation is paid only for those. The execute
-default is 20 iterations: with the context clip, Crosswalk success was the same as with 70 (tuning seeds
+reward). In Crosswalk runs 1-3 of 45 cheap replans had such plans, and they caused most of the
+foot-in-hole steps; the extra optimisation is paid only for those. The execute default is 20 iterations: with the context clip, Crosswalk success was the same as with 70 (tuning seeds
 0-5 5 of 6 both; held-out 100-119 16 vs 15 of 20, 5 fallbacks in 880 replans either way) and the
 longest replan 4.9 s instead of 13.0 s (2-core CPU, 2 eval workers).
 ``fallback_within_s`` (set by ``execute --realtime`` to the replan interval): the re-plan is skipped
 when it is expected to take longer than that (the last fallback's time, else the first plan's scaled by
-the iteration counts), i.e. when its answer could not come before the next replan
-slot. On the 2-core CPU (first plan about 10 s) a realtime slalom with the fallback reached 1 of 6 goals
+the iteration counts), i.e. when its answer could not come before the next replan slot. On the 2-core CPU (first plan about 10 s) a realtime slalom with the fallback reached 1 of 6 goals
 with 1663 collision steps (three 10-15 s re-plans, 35 missed slots); the robot walks on its old plan
 past its end meanwhile. The skipped re-plans are counted (``fallbacks_skipped``).
 """
@@ -87,9 +85,9 @@ class MpcPlanner:
         self.fallback_within_s = fallback_within_s
         self.first_seconds: float | None = None  # wall time of the first plan
         self.fallback_seconds: float | None = None  # wall time of the last fallback re-plan
-        self.fallbacks = 0  # replans planned again with the first plan's budget
+        self.fallbacks = 0  # replans planned again with the fallback budget
         self.fallbacks_kept = 0  # ... whose second plan was kept
-        self.fallbacks_skipped = 0  # ... not planned again: the first plan's time did not fit fallback_within_s
+        self.fallbacks_skipped = 0  # ... not planned again: the expected time did not fit fallback_within_s
         self.key = key
         self.scenario = scenario
         self.cfg = plan_cfg
@@ -107,7 +105,7 @@ class MpcPlanner:
         self.replan = cached_planner(model, replan_spec)
         # the fallback: cold, the first plan's samples, fallback_iterations GMMVI iterations (0: the first plan's)
         self.again = cached_planner(model, dataclasses.replace(
-            spec, iterations=min(int(fallback_iterations) or spec.iterations, spec.iterations)))
+            spec, iterations=min(int(fallback_iterations) or spec.iterations, spec.iterations))) if self.fallback else None
         if self.warm_start:
             n = model.steps_per_latent
             self._enc_windows = max(0, (T - int(replan_steps)) // n)
