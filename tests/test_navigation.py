@@ -10,7 +10,7 @@ import pytest
 
 from stages.errors import UsageError
 from stages.plan import rewards as R
-from stages.plan.navigation import GoalField, field_distance, path_distance
+from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, GoalField, field_distance, path_distance, uses_geodesic
 from stages.plan.planner import build_task
 from stages.plan.scenario import load_scenario, parse_scenario
 from stages.plan.stage import resolve_config
@@ -108,3 +108,44 @@ def test_slalom_uses_it_and_bad_settings_are_refused():
             resolve_config(sc, "autoregressive", sets=[bad])
     with pytest.raises(UsageError, match="'goal_distance.metrc' is not a known key"):
         parse_scenario({"name": "x", "goal_distance": {"metrc": "geodesic"}}, "bad.yaml")
+
+
+HOLE_SETTINGS = (DEFAULT_GOAL_DISTANCE["step_over"], DEFAULT_GOAL_DISTANCE["straddle"], DEFAULT_GOAL_DISTANCE["hole_inflate"])
+
+
+def hole_field(goal, rects, n=96):
+    lo, side = np.array([-2.0, -2.0]), 4.0
+    vals = path_distance(goal, (), (), lo, side / (n - 1), n, 0.25, 10.0, ((), tuple(rects), *HOLE_SETTINGS))
+    return GoalField(vals, lo.astype(np.float32), np.float32(side / (n - 1)), np.float32(1.0))
+
+
+def test_holes_block_only_where_the_feet_cannot_cross_them():
+    goal = (1.0, 0.0)
+    # a 0.15 m strip across the way, 1.6 m long: too long to step over, too wide to pass between the feet
+    across = hole_field(goal, [((0.0, 0.0), (0.15, 1.6), 0.0)])
+    start = (-1.0, 0.0)
+    assert dist(across, start) > 2.0 + 0.4  # the way round its end
+    # going round: the field falls towards the strip's end, where a point in front of its middle is worse
+    assert dist(across, (-0.3, -1.0)) < dist(across, (-0.3, 0.0))
+    # the same strip turned along the way (a Crosswalk lane): the base walks along it, feet either side
+    along = hole_field(goal, [((0.0, 0.0), (1.6, 0.15), 0.0)])
+    assert dist(along, start) == pytest.approx(2.0, rel=0.04)
+    # a strip narrow enough to step over does not block, whatever its length
+    narrow = hole_field(goal, [((0.0, 0.0), (0.08, 1.6), 0.0)])
+    assert dist(narrow, start) == pytest.approx(2.0, rel=0.04)
+
+
+def test_auto_takes_the_path_distance_only_when_holes_lengthen_the_way():
+    cfg = dict(DEFAULT_GOAL_DISTANCE)
+    strip = {"center": [0.0, 0.0], "size": [0.15, 1.6]}
+    wall = parse_scenario({"name": "t", "start": {"xy": [-1.0, 0.0]}, "goals": {"end": [1.0, 0.0]},
+                           "step_obstacles": {"rectangles": [strip]}})
+    assert uses_geodesic(cfg, wall)
+    lane = parse_scenario({"name": "t", "start": {"xy": [-1.0, 0.0]}, "goals": {"end": [1.0, 0.0]},
+                           "step_obstacles": {"rectangles": [{"center": [0.0, 0.3], "size": [1.6, 0.15]}]}})
+    assert not uses_geodesic(cfg, lane)  # beside the way: the straight line stays
+    assert not uses_geodesic(cfg, load_scenario("crosswalk"))  # walked along its strips
+    assert not uses_geodesic(cfg, load_scenario("step_checkerboard"))  # 0.15 m cells never block
+    assert not uses_geodesic({**cfg, "metric": "euclidean"}, wall)
+    with pytest.raises(UsageError, match="step_over, straddle, hole_inflate and detour must be >= 0"):
+        resolve_config(wall, "autoregressive", sets=["goal_distance.straddle=-1"])

@@ -110,7 +110,7 @@ _HOLES = {
     "patches_max": Param(2, 0, 4, "most patches", True),
     "patch_size_min": Param(0.3, 0.05, 1.0, "patch diameter / side range (m)"),
     "patch_size_max": Param(0.6, 0.05, 1.0, "patch diameter / side range (m)"),
-    "step_width": Param(0.2, 0.05, 0.4, "holes at most this wide can be stepped over (m); wider ones need a way round"),
+    "step_width": Param(0.1, 0.05, 0.4, "holes at most this wide can be stepped over (m); wider ones need a way round"),
     "hole_clearance": Param(0.3, 0.15, 1.0, "half width of the way round a wide hole (m)"),
     "hole_gap": Param(0.25, 0.1, 1.0, "least distance between holes, and from holes to obstacles (m)"),
     "stance_clearance": Param(0.35, 0.25, 1.0, "least distance of the start and goals to a hole (m)"),

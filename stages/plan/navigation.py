@@ -13,6 +13,14 @@ The distance is computed once per goal on a fixed grid (Dijkstra on a 16-connect
 bilinear interpolation. Grid cells inside an obstacle grown by ``inflate`` are not forbidden but cost
 ``blocked_cost`` times their length, so the field is finite everywhere and still slopes out of an
 obstacle. Outside the grid the distance is that of the nearest grid point plus the straight line to it.
+
+Step obstacles (holes) are different: the base may pass over one as long as the feet can cross it. A
+hole costs ``blocked_cost`` (grown by ``hole_inflate``) only along the lattice moves in which it is both
+longer than ``step_over`` (a swing cannot carry a foot over it) and wider than ``straddle`` (it does not
+fit between the left and right feet): a 0.15 m strip across the way is gone round at its end, a
+Crosswalk strip is walked along (the base above it, the feet either side), a 0.15 m checkerboard cell
+never blocks. ``metric: auto`` uses the field when the scene has obstacles, or holes that make a leg of
+the walk at least ``detour`` longer than without them.
 """
 
 from __future__ import annotations
@@ -29,32 +37,85 @@ from stages.plan.obstacles import inside, make_obstacles
 #: plan-config section ``goal_distance`` (defaults).
 DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
     "metric": "auto",  # euclidean (thesis Eq. 36) | geodesic (path length around obstacles) | auto (geodesic
-                            # when the scene has obstacles, else euclidean)
+                       # when the scene has obstacles, or holes that lengthen the way; else euclidean)
     "inflate": 0.25,  # m the obstacles grow by for the path (about the Go2's half width + margin)
     "cells": 128,  # grid cells per side (static: a change recompiles the planner)
     "margin": 1.5,  # m around the start, goals and obstacles that the grid covers
     "blocked_cost": 10.0,  # cost per metre inside an inflated obstacle, relative to free space
-    "wide_hole": 0.3,  # m: step obstacles at least this wide across count as obstacles (the feet cannot step
-                       # over them, so the path goes round); 0: holes never do
+    # step obstacles (holes) block the path only in the directions in which the robot cannot cross them:
+    "step_over": 0.1,  # m: a hole at most this long in the direction of travel is stepped over (a dataset
+                       # swing moves a foot 0.12 m at the median, 0.18 m at the 90th percentile)
+    "straddle": 0.22,  # m: a hole at most this wide across the direction of travel passes between the left
+                       # and right feet (stance width about 0.28 m between the feet centres)
+    "hole_inflate": 0.2,  # m a blocking hole grows by (the feet reach about 0.19 m ahead of the base)
+    "detour": 0.05,  # auto: holes alone switch the path distance on when they make a leg this much longer
 }
 METRICS = ("euclidean", "geodesic", "auto")
 
 
-def blocking_shapes(scenario: Any, settings: dict) -> tuple[tuple, tuple]:
-    """(circles, rectangles) the path goes round: the obstacles and the step obstacles too wide to step
-    over (narrowest extent >= ``wide_hole``)."""
-    w = float(settings.get("wide_hole", 0.0))
-    circles, rects = tuple(scenario.circles), tuple(scenario.rectangles)
-    if w > 0:
-        circles += tuple(c for c in scenario.step_circles if 2 * c[1] >= w)
-        rects += tuple(r for r in scenario.step_rectangles if min(r[1]) >= w)
+def _hole_blocks(size: Any, yaw: float, theta: float, settings: dict) -> bool:
+    """Whether a rectangular hole (sides ``size`` along its own axes, ``yaw``) blocks travel in direction
+    ``theta``: too long along it to step over and too wide across it to pass between the feet."""
+    a, b = abs(np.cos(theta - yaw)), abs(np.sin(theta - yaw))
+    along, across = a * size[0] + b * size[1], b * size[0] + a * size[1]
+    return along > float(settings["step_over"]) and across > float(settings["straddle"])
+
+
+def _blocking_holes(scenario: Any, settings: dict) -> tuple[tuple, tuple]:
+    """The step obstacles that block some direction of travel: (circles, rectangles)."""
+    lim = max(float(settings["step_over"]), float(settings["straddle"]))
+    circles = tuple(c for c in scenario.step_circles if 2 * c[1] > lim)
+    thetas = np.linspace(0.0, np.pi, 16, endpoint=False)
+    rects = tuple(r for r in scenario.step_rectangles if any(_hole_blocks(r[1], r[2], t, settings) for t in thetas))
     return circles, rects
 
 
+def _legs(scenario: Any) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """(from, to) of every leg the robot walks: start -> mid -> end, or start -> the goal sequence (and back
+    to its first goal, as MPC wraps around)."""
+    seq = list(scenario.goal_sequence) or [g for g in (scenario.goal_mid, scenario.goal_end) if g is not None]
+    pts = [tuple(map(float, scenario.start_xy)), *(tuple(map(float, g)) for g in seq)]
+    legs = list(zip(pts[:-1], pts[1:], strict=True))
+    if len(scenario.goal_sequence) > 1:
+        legs.append((pts[-1], pts[1]))
+    return legs
+
+
 def uses_geodesic(settings: dict, scenario: Any) -> bool:
-    """Whether the end-goal rewards use the path distance for this scene (``auto``: when something blocks)."""
+    """Whether the end-goal rewards use the path distance for this scene. ``auto``: when it has obstacles,
+    or holes that make some leg (start -> goals) at least ``detour`` longer than without them."""
     m = settings["metric"]
-    return m == "geodesic" or (m == "auto" and any(blocking_shapes(scenario, settings)))
+    if m != "auto":
+        return m == "geodesic"
+    if scenario.circles or scenario.rectangles:
+        return True
+    hc, hr = _blocking_holes(scenario, settings)
+    if not (hc or hr):
+        return False
+    return _holes_lengthen(tuple(_legs(scenario)), hc, hr, _grid_settings(settings))
+
+
+def _grid_settings(settings: dict) -> tuple:
+    keys = ("cells", "margin", "inflate", "blocked_cost", "step_over", "straddle", "hole_inflate", "detour")
+    return tuple((k, float(settings[k])) for k in keys)
+
+
+@functools.lru_cache(maxsize=64)
+def _holes_lengthen(legs: tuple, hole_circles: tuple, hole_rects: tuple, grid: tuple) -> bool:
+    s = dict(grid)
+    n = int(s["cells"])
+    points = [p for leg in legs for p in leg]
+    lo, side = grid_bounds(points, hole_circles, hole_rects, s["margin"])
+    holes = (hole_circles, hole_rects, s["step_over"], s["straddle"], s["hole_inflate"])
+    for a, b in legs:
+        with_holes = _cached(b, (), (), tuple(lo), side, n, s["inflate"], s["blocked_cost"], holes)
+        free = _cached(b, (), (), tuple(lo), side, n, s["inflate"], s["blocked_cost"], None)
+        f = np.float32
+        at = lambda v: float(field_distance(GoalField(v, lo.astype(f), f(side / (n - 1)), f(1.0)),  # noqa: E731
+                                            np.asarray(a, f)))
+        if at(with_holes) > (1.0 + s["detour"]) * at(free) + 1e-3:
+            return True
+    return False
 
 
 @struct.dataclass
@@ -76,8 +137,11 @@ _MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]
 
 
 def path_distance(goal, circles, rects, lo: np.ndarray, cell: float, n: int, inflate: float,
-                  blocked_cost: float) -> np.ndarray:
-    """Dijkstra from the goal's grid cell over a 16-connected n x n lattice -> [n, n] m."""
+                  blocked_cost: float, holes: tuple | None = None) -> np.ndarray:
+    """Dijkstra from the goal's grid cell over a 16-connected n x n lattice -> [n, n] m.
+
+    ``holes`` = (circles, rectangles, step_over, straddle, hole_inflate): step obstacles that cost
+    ``blocked_cost`` only along the lattice moves in which they cannot be crossed (see ``_hole_blocks``)."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
@@ -85,10 +149,22 @@ def path_distance(goal, circles, rects, lo: np.ndarray, cell: float, n: int, inf
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)
     blocked = np.asarray(inside(grid, make_obstacles(circles, rects), margin=inflate))
     cost = np.where(blocked, float(blocked_cost), 1.0)
-    flat = cost.ravel()
+    hole_masks: list[tuple[Any, Any]] = []  # (inside mask, rectangle or None for a circle)
+    if holes is not None:
+        h_circles, h_rects, step_over, straddle, h_inflate = holes
+        for c in h_circles:
+            hole_masks.append((np.asarray(inside(grid, make_obstacles([c], []), margin=h_inflate)), None))
+        for r in h_rects:
+            hole_masks.append((np.asarray(inside(grid, make_obstacles([], [r]), margin=h_inflate)), r))
+        hs = {"step_over": step_over, "straddle": straddle}
     idx = np.arange(n * n).reshape(n, n)
     rows, cols, w = [], [], []
     for di, dj in _MOVES:
+        move_blocked = blocked
+        for mask, r in hole_masks:
+            if r is None or _hole_blocks(r[1], r[2], float(np.arctan2(dj, di)), hs):
+                move_blocked = move_blocked | mask
+        flat = np.where(move_blocked, float(blocked_cost), 1.0).ravel()
         i0, i1, j0, j1 = max(0, -di), n - max(0, di), max(0, -dj), n - max(0, dj)
         a = idx[i0:i1, j0:j1].ravel()
         b = idx[i0 + di:i1 + di, j0 + dj:j1 + dj].ravel()
@@ -126,8 +202,8 @@ def grid_bounds(points, circles, rects, margin: float) -> tuple[np.ndarray, floa
 
 
 @functools.lru_cache(maxsize=64)
-def _cached(goal, circles, rects, lo, side, n, inflate, blocked_cost) -> np.ndarray:
-    return path_distance(goal, circles, rects, np.asarray(lo), side / (n - 1), n, inflate, blocked_cost)
+def _cached(goal, circles, rects, lo, side, n, inflate, blocked_cost, holes=None) -> np.ndarray:
+    return path_distance(goal, circles, rects, np.asarray(lo), side / (n - 1), n, inflate, blocked_cost, holes)
 
 
 def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
@@ -136,11 +212,13 @@ def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
     if goal is None or not uses_geodesic(settings, scenario):
         return inactive_field()
     n = int(settings["cells"])
-    circles, rects = blocking_shapes(scenario, settings)
+    circles, rects = tuple(scenario.circles), tuple(scenario.rectangles)
+    hc, hr = _blocking_holes(scenario, settings)
+    holes = (hc, hr, float(settings["step_over"]), float(settings["straddle"]), float(settings["hole_inflate"]))
     points = [scenario.start_xy, goal, *scenario.goal_sequence, *(g for g in (scenario.goal_mid,) if g is not None)]
-    lo, side = grid_bounds(points, circles, rects, float(settings["margin"]))
+    lo, side = grid_bounds(points, circles + hc, rects + hr, float(settings["margin"]))
     values = _cached(tuple(map(float, goal)), circles, rects, tuple(map(float, lo)), side, n,
-                     float(settings["inflate"]), float(settings["blocked_cost"]))
+                     float(settings["inflate"]), float(settings["blocked_cost"]), holes if (hc or hr) else None)
     f = np.float32
     return GoalField(values, lo.astype(f), f(side / (n - 1)), f(1.0))
 

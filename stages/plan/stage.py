@@ -153,8 +153,10 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(gd["metric"] in METRICS, f"goal_distance.metric must be one of {', '.join(METRICS)}, got {gd['metric']!r}")
     require(isinstance(gd["cells"], int) and 8 <= gd["cells"] <= 1024,
             f"goal_distance.cells must be an integer in [8, 1024], got {gd['cells']!r}")
-    require(gd["inflate"] >= 0 and gd["margin"] >= 0 and gd["blocked_cost"] >= 1 and gd["wide_hole"] >= 0,
-            "goal_distance needs inflate >= 0, margin >= 0, blocked_cost >= 1 and wide_hole >= 0")
+    require(gd["inflate"] >= 0 and gd["margin"] >= 0 and gd["blocked_cost"] >= 1,
+            "goal_distance needs inflate >= 0, margin >= 0 and blocked_cost >= 1")
+    require(all(gd[k] >= 0 for k in ("step_over", "straddle", "hole_inflate", "detour")),
+            "goal_distance.step_over, straddle, hole_inflate and detour must be >= 0")
 
 
 def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
