@@ -90,6 +90,7 @@ def _error(message: str) -> None:
 #: seconds a Ctrl-C may take to stop the command before the watcher ends the process (see below)
 INTERRUPT_GRACE_S = 10.0
 _WAKEUP: tuple[socket.socket, socket.socket] | None = None  # kept alive: the C signal handler writes to it
+_CONSOLE = False  # main() runs as the console script (``gmmloco ...`` / ``python -m gmmloco_cli``)
 
 
 def _watch_interrupts() -> None:
@@ -122,6 +123,13 @@ def _watch_interrupts() -> None:
 
 
 def _interrupted() -> int:
+    # a second Ctrl-C while this prints and the interpreter exits would end the process with a bare
+    # KeyboardInterrupt (-SIGINT, no message): the first one already stops the command
+    if _CONSOLE:  # not for in-process calls (the tests'): their caller keeps its Ctrl-C
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            pass
     _error("interrupted (no output was half-written; gen-dataset, train-vae and train-policy continue with --resume)")
     return 130
 
@@ -150,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     verbose = any(a in ("-v", "--verbose") or (a.startswith("-v") and set(a[1:]) == {"v"}) for a in args)
     if argv is None:  # the console script (not in-process calls such as the tests')
+        global _CONSOLE
+        _CONSOLE = True
         _watch_interrupts()
     use_compile_cache()  # compiled planners/policies are kept on disk for the next run (stages.compile_cache)
     try:
