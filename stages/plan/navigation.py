@@ -47,7 +47,8 @@ DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
                        # swing moves a foot 0.12 m at the median, 0.18 m at the 90th percentile)
     "straddle": 0.22,  # m: a hole at most this wide across the direction of travel passes between the left
                        # and right feet (stance width about 0.28 m between the feet centres)
-    "hole_inflate": 0.2,  # m a blocking hole grows by (the feet reach about 0.19 m ahead of the base)
+    "hole_inflate": 0.3,  # m a blocking hole grows by (the feet reach about 0.19 m ahead of the base; 0.3
+                          # chosen over 0.2 on the families' tuning seeds 0-7, examples/scenarios/README.md)
     "detour": 0.05,  # auto: holes alone switch the path distance on when they make a leg this much longer
 }
 METRICS = ("euclidean", "geodesic", "auto")
