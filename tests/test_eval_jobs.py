@@ -126,6 +126,9 @@ def test_failures_and_summary():
     assert agg["time_to_complete_s"] == {"runs": 3, "mean": 10.0, "median": 10.0, "max": 10.0}
     # plans 1, 2, 3, 4, 5, 1, 2, 1, 2: median 2; p95 at rank 0.95 * 8 = 7.6 of the sorted list -> 4 + 0.6 * 1
     assert agg["plans"] == 9 and agg["plan_seconds_p50"] == 2.0 and agg["plan_seconds_p95"] == pytest.approx(4.6)
+    # replans: each run's first plan left out -> 2, 4, 5, 2, 2: median 2; p95 at rank 3.8 -> 4 + 0.8 * 1
+    assert agg["replan_seconds_p50"] == 2.0 and agg["replan_seconds_p95"] == pytest.approx(4.8)
+    assert A.summarise(recs, "open_loop")["replan_seconds_p50"] is None
     assert agg["realtime_factor_total"] == pytest.approx(80.0 / 140.0) and agg["realtime_factor_mean"] == 0.625
     assert agg["failure_kinds"] == {"collision": 1, "fell": 1, "goals": 1, "holes": 1}
     assert agg["seeds"] == [0, 1, 2, 3] and agg["failed_seeds"] == [0, 1, 2]

@@ -76,6 +76,8 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
     k = sum(bool(r["success"]) for r in recs)
     lo, hi = wilson_interval(k, n)
     plans = np.asarray([s for m in ms for s in m["plan_seconds"]], float)
+    # MPC: each run's first plan is the cold one with the full budget; the replans are what must keep pace
+    replans = np.asarray([s for m in ms for s in m["plan_seconds"][1:]], float) if mode == "mpc" else np.zeros(0)
     dur = sum(m["duration_s"] for m in ms)
     wall = sum(m["wall_seconds"] for m in ms)
     kinds = Counter(f.split(" ")[0].rstrip(":") for r in recs for f in r["failures"])
@@ -98,6 +100,8 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
         "plans": int(plans.size),
         "plan_seconds_p50": float(np.percentile(plans, 50)) if plans.size else None,
         "plan_seconds_p95": float(np.percentile(plans, 95)) if plans.size else None,
+        "replan_seconds_p50": float(np.percentile(replans, 50)) if replans.size else None,
+        "replan_seconds_p95": float(np.percentile(replans, 95)) if replans.size else None,
         "realtime_factor_mean": _stats([m.get("realtime_factor") for m in ms])["mean"],
         "realtime_factor_total": dur / wall if wall > 0 else None,
         "failure_kinds": dict(sorted(kinds.items())),

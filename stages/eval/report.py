@@ -46,6 +46,8 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
         f"{_pct(agg['hole_contact_rate'])} | {_pct(agg['fall_rate'])} | {_f(ttc['median'], '{:.1f} s')} | "
         f"{_f(agg['plan_seconds_p50'], '{:.3g} s')} / {_f(agg['plan_seconds_p95'], '{:.3g} s')} | "
         f"{_f(agg['realtime_factor_total'], '{:.2f}')} |",
+        *(["", f"MPC replans (each run's first plan left out): p50 {_f(agg['replan_seconds_p50'], '{:.3g} s')}, "
+            f"p95 {_f(agg['replan_seconds_p95'], '{:.3g} s')}."] if agg.get("replan_seconds_p50") is not None else []),
         "",
         "## Runs", "",
         "| seed | start | success | goals visited (reached) | collision steps | hole foot-steps | fell | end error | "
