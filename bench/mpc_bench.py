@@ -59,17 +59,14 @@ def _setup(args, warm: bool | None):
     return sc, cfg, stage.load_inputs(sc, cfg)
 
 
-def violation_steps(res) -> int:
-    from stages.execute.planning import violation_steps as v
-
-    return v(res)
-
-
 class ComparingPlanner:
     """Plans every request as configured (what the loop uses), as the thesis does and with each variant
     (for comparison); the loop gets the configured plan."""
 
     def __init__(self, planner, thesis_planner, variants=None):
+        from stages.execute.planning import violation_steps  # stages is importable only once main() has run
+
+        self.violation_steps = violation_steps
         self.planner, self.thesis = planner, thesis_planner
         self.variants = dict(variants or {})
         self.horizon_steps = planner.horizon_steps
@@ -81,14 +78,14 @@ class ComparingPlanner:
 
     def plan(self, request):
         res, secs, was_warm = self.planner.plan(request)
-        row = {"warm": was_warm, "s": secs, "reward": float(res.best_reward), "violation_steps": violation_steps(res)}
+        row = {"warm": was_warm, "s": secs, "reward": float(res.best_reward), "violation_steps": self.violation_steps(res)}
         if self.thesis is not None:
             res_t, s_t, _ = self.thesis.plan(request._replace(previous=None))
             row.update(thesis_s=s_t, thesis_reward=float(res_t.best_reward))
         row["variants"] = {}
         for name, v in self.variants.items():
             res_v, s_v, _ = v.plan(request)
-            row["variants"][name] = (s_v, float(res_v.best_reward), violation_steps(res_v))
+            row["variants"][name] = (s_v, float(res_v.best_reward), self.violation_steps(res_v))
         self.rows.append(row)
         return res, secs, was_warm
 

@@ -54,21 +54,25 @@ DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
 METRICS = ("euclidean", "geodesic", "auto")
 
 
-def _hole_blocks(size: Any, yaw: float, theta: float, settings: dict) -> bool:
+def _hole_blocks(size: Any, yaw: float, theta: float, step_over: float, straddle: float) -> bool:
     """Whether a rectangular hole (sides ``size`` along its own axes, ``yaw``) blocks travel in direction
     ``theta``: too long along it to step over and too wide across it to pass between the feet."""
     a, b = abs(np.cos(theta - yaw)), abs(np.sin(theta - yaw))
     along, across = a * size[0] + b * size[1], b * size[0] + a * size[1]
-    return along > float(settings["step_over"]) and across > float(settings["straddle"])
+    return along > step_over and across > straddle
 
 
 def _blocking_holes(scenario: Any, settings: dict) -> tuple[tuple, tuple]:
     """The step obstacles that block some direction of travel: (circles, rectangles)."""
-    lim = max(float(settings["step_over"]), float(settings["straddle"]))
-    circles = tuple(c for c in scenario.step_circles if 2 * c[1] > lim)
+    return _blocking(tuple(scenario.step_circles), tuple(scenario.step_rectangles),
+                     float(settings["step_over"]), float(settings["straddle"]))
+
+
+@functools.lru_cache(maxsize=64)
+def _blocking(circles: tuple, rects: tuple, step_over: float, straddle: float) -> tuple[tuple, tuple]:
     thetas = np.linspace(0.0, np.pi, 16, endpoint=False)
-    rects = tuple(r for r in scenario.step_rectangles if any(_hole_blocks(r[1], r[2], t, settings) for t in thetas))
-    return circles, rects
+    return (tuple(c for c in circles if 2 * c[1] > max(step_over, straddle)),
+            tuple(r for r in rects if any(_hole_blocks(r[1], r[2], t, step_over, straddle) for t in thetas)))
 
 
 def _legs(scenario: Any) -> list[tuple[tuple[float, float], tuple[float, float]]]:
@@ -109,14 +113,18 @@ def _holes_lengthen(legs: tuple, hole_circles: tuple, hole_rects: tuple, grid: t
     lo, side = grid_bounds(points, hole_circles, hole_rects, s["margin"])
     holes = (hole_circles, hole_rects, s["step_over"], s["straddle"], s["hole_inflate"])
     for a, b in legs:
-        with_holes = _cached(b, (), (), tuple(lo), side, n, s["inflate"], s["blocked_cost"], holes)
-        free = _cached(b, (), (), tuple(lo), side, n, s["inflate"], s["blocked_cost"], None)
-        f = np.float32
-        at = lambda v: float(field_distance(GoalField(v, lo.astype(f), f(side / (n - 1)), f(1.0)),  # noqa: E731
-                                            np.asarray(a, f)))
-        if at(with_holes) > (1.0 + s["detour"]) * at(free) + 1e-3:
+        with_holes, free = (_field(_cached(b, (), (), tuple(lo), side, n, s["inflate"], s["blocked_cost"], h), lo, side)
+                            for h in (holes, None))
+        at = np.asarray(a, np.float32)
+        if float(field_distance(with_holes, at)) > (1.0 + s["detour"]) * float(field_distance(free, at)) + 1e-3:
             return True
     return False
+
+
+def _field(values: np.ndarray, lo: np.ndarray, side: float) -> GoalField:
+    """An active field of grid values [n, n] over the square of side ``side`` from ``lo``."""
+    f = np.float32
+    return GoalField(values, np.asarray(lo, f), f(side / (values.shape[0] - 1)), f(1.0))
 
 
 @struct.dataclass
@@ -157,13 +165,12 @@ def path_distance(goal, circles, rects, lo: np.ndarray, cell: float, n: int, inf
             hole_masks.append((np.asarray(inside(grid, make_obstacles([c], []), margin=h_inflate)), None))
         for r in h_rects:
             hole_masks.append((np.asarray(inside(grid, make_obstacles([], [r]), margin=h_inflate)), r))
-        hs = {"step_over": step_over, "straddle": straddle}
     idx = np.arange(n * n).reshape(n, n)
     rows, cols, w = [], [], []
     for di, dj in _MOVES:
         move_blocked = blocked
         for mask, r in hole_masks:
-            if r is None or _hole_blocks(r[1], r[2], float(np.arctan2(dj, di)), hs):
+            if r is None or _hole_blocks(r[1], r[2], float(np.arctan2(dj, di)), step_over, straddle):
                 move_blocked = move_blocked | mask
         flat = np.where(move_blocked, float(blocked_cost), 1.0).ravel()
         i0, i1, j0, j1 = max(0, -di), n - max(0, di), max(0, -dj), n - max(0, dj)
@@ -220,8 +227,7 @@ def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
     lo, side = grid_bounds(points, circles + hc, rects + hr, float(settings["margin"]))
     values = _cached(tuple(map(float, goal)), circles, rects, tuple(map(float, lo)), side, n,
                      float(settings["inflate"]), float(settings["blocked_cost"]), holes if (hc or hr) else None)
-    f = np.float32
-    return GoalField(values, lo.astype(f), f(side / (n - 1)), f(1.0))
+    return _field(values, lo, side)
 
 
 def field_distance(field: GoalField, xy: Any) -> Any:
