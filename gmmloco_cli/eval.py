@@ -23,9 +23,9 @@ JSON_KEYS = ("runs", "successes", "success_rate", "success_ci95", "mean_goals_vi
 def _delay(delay: str) -> str:
     from stages.errors import UsageError
 
-    if delay == "auto" or (delay.isdigit() and int(delay) >= 0):
+    if delay in ("auto", "realtime") or (delay.isdigit() and int(delay) >= 0):
         return delay
-    raise UsageError(f"--delay takes a number of control steps >= 0 (e.g. 0, 7, 15) or 'auto', got {delay!r}")
+    raise UsageError(f"--delay takes a number of control steps >= 0 (e.g. 0, 7, 15), 'auto' or 'realtime', got {delay!r}")
 
 
 def eval_cmd(
@@ -35,7 +35,7 @@ def eval_cmd(
     num: int | None = typer.Option(None, "--num", help="Seeds 0..N-1 (instead of --seeds)."),
     workers: int | None = typer.Option(None, "--workers", "-j", help="Local worker processes [one per CPU core]; with --ray-address local: the local Ray cluster's CPUs."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run the runs as Ray tasks: 'auto', 'local' or ray://host:port."),
-    delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...) or 'auto' (measured)."),
+    delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...), 'auto' (measured) or 'realtime' (as execute --realtime: wall-clock runs; give each its cores, e.g. --workers 1 on a small CPU)."),
     sets: list[str] = typer.Option([], "--set", help="Override a config key of every run, e.g. --set iterations=2 (repeatable)."),
     config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding config keys of every run."),
     vae: str | None = typer.Option(None, "--vae", help="autoregressive, autoregressive-nocontact, spline or a VAE artifact path [as execute]."),
@@ -110,7 +110,7 @@ def _replay_args(settings: dict) -> str:
     """The execute options that reproduce an eval run (for the header of written scenes)."""
     args = []
     if settings["mode"] == "mpc":
-        args += ["--delay", settings["delay"]]
+        args += ["--realtime"] if settings["delay"] == "realtime" else ["--delay", settings["delay"]]
     for k, opt in (("vae", "--vae"), ("policy", "--policy"), ("duration_s", "--duration")):
         if settings[k] is not None:
             args += [opt, str(settings[k])]

@@ -20,7 +20,7 @@ class FakeStage:
     straight to the first goal; seed % 4 decides the outcome (0 ok, 1 a collision, 2 a fall, 3 misses)."""
 
     def __init__(self, kill_at=None):
-        self.calls, self.kill_at = [], kill_at
+        self.calls, self.kill_at, self.delay_modes = [], kill_at, []
 
     def resolve_config(self, sc, *, mode=None, config_file=None, sets=None, options=None):
         if "iterations=oops" in sets:
@@ -41,6 +41,7 @@ class FakeStage:
         if seed == self.kill_at:
             raise KeyboardInterrupt  # as a Ctrl-C (or a kill) in the middle of this run
         self.calls.append(seed)
+        self.delay_modes.append(ex.get("mpc.delay_mode"))
         scene = scene_from_scenario(sc)
         goal = np.asarray(scene.goals[0])
         T = 30
@@ -125,6 +126,16 @@ def test_resume_after_a_kill_repeats_no_run_and_gives_the_same_aggregate(run_cli
     assert code == 0 and stage.calls == [6, 7] and res["runs"] == 8
     code, _, err = _eval(run_cli, out, "--seeds", "0-7", "--resume", "--delay", "7")
     assert code == 2 and "other settings" in err
+
+
+def test_delay_realtime_runs_every_execute_in_realtime_mode(run_cli, fake, tmp_path):
+    stage = fake()
+    code, res, err = _eval(run_cli, tmp_path / "rt.h5", "--seeds", "0-1", "--delay", "realtime", "--json",
+                           "--write-scene", tmp_path / "scenes")
+    assert code == 0, err
+    assert stage.delay_modes == ["realtime", "realtime"] and read_evaluation(tmp_path / "rt.h5")["settings"]["delay"] == "realtime"
+    header = (tmp_path / "scenes" / "two_goal_mpc-seed000.yaml").read_text().splitlines()[1]
+    assert "--realtime" in header and "--delay" not in header  # the replay command is execute's own flag
 
 
 @pytest.mark.parametrize("args, msg", [

@@ -132,3 +132,8 @@ def test_failures_and_summary():
     assert agg["realtime_factor_total"] == pytest.approx(80.0 / 140.0) and agg["realtime_factor_mean"] == 0.625
     assert agg["failure_kinds"] == {"collision": 1, "fell": 1, "goals": 1, "holes": 1}
     assert agg["seeds"] == [0, 1, 2, 3] and agg["failed_seeds"] == [0, 1, 2]
+    assert agg["mean_delay_steps"] is None  # records without delays (open loop, or written before they were kept)
+    for r, (mean, mx, missed) in zip(recs, ((15.0, 15, 0), (40.0, 55, 2), (48.0, 50, 0), (45.0, 49, 1)), strict=True):
+        r["metrics"].update(mean_delay_steps=mean, max_delay_steps=mx, missed_replans=missed)
+    agg = A.summarise(recs, "mpc")
+    assert agg["mean_delay_steps"] == 37.0 and agg["max_delay_steps"] == 55 and agg["missed_replans"] == 0.75

@@ -379,3 +379,96 @@ def test_context_clip_bounds_the_decoder_context_but_not_contacts_or_the_measure
     assert np.all(out.context[:, CONTACT] == 5.0)  # contacts untouched
     assert np.all(out.base_rpy == 0.5) and np.all(out.base_pos == 1.0)  # the measured state as it was
     assert np.all(start.context[:, 0] == 5.0)  # the input is not modified
+
+
+def _walking_plan(tag: float, speed: float = 0.01):
+    """T steps walking along x at ``speed`` m per control step (standing pose otherwise)."""
+    p = _plan(tag)
+    a = p.best_abs
+    dx = speed * (np.arange(T) + 1)[:, None]
+    p.best_abs = a._replace(base_pos=a.base_pos + np.c_[dx, np.zeros((T, 2))],
+                            feet_pos=a.feet_pos + np.c_[dx, np.zeros((T, 2))][:, None, :])
+    return p
+
+
+class WalkingPlanner(FakePlanner):
+    def plan(self, request):
+        self.requests.append(request)
+        return _walking_plan(float(len(self.requests))), self.seconds, request.previous is not None
+
+
+def test_anchor_moves_a_trajectory_rigidly_onto_the_measured_pose():
+    from stages.execute.mpc import anchor
+
+    n = 5
+    traj = AbsTrajectory(np.c_[np.arange(n) * 0.1, np.zeros(n), np.full(n, 0.3)], np.tile([0.01, 0.02, 0.0], (n, 1)),
+                         np.tile([[0.2, 0.1, 0.0]], (n, 4, 1)), np.ones((n, 4)))
+    out = anchor(traj, np.array([0.0, 0.0]), 0.0, np.array([1.0, 2.0]), np.pi / 2)
+    # base x axis -> world y axis, shifted by (1, 2); heights, roll, pitch and contacts untouched
+    np.testing.assert_allclose(out.base_pos[:, :2], np.c_[np.ones(n), 2.0 + np.arange(n) * 0.1], atol=1e-12)
+    np.testing.assert_allclose(out.feet_pos[0, 0], [0.9, 2.2, 0.0], atol=1e-12)
+    assert np.all(out.base_pos[:, 2] == 0.3) and np.all(out.base_rpy[:, :2] == traj.base_rpy[:, :2])
+    np.testing.assert_allclose(out.base_rpy[:, 2], np.pi / 2)
+    assert np.all(out.contact == 1.0)
+    # the same pose: nothing moves
+    same = anchor(traj, np.array([0.3, 0.0]), 0.0, np.array([0.3, 0.0]), 0.0)
+    np.testing.assert_allclose(same.base_pos, traj.base_pos, atol=1e-12)
+
+
+def test_predict_start_plans_from_the_state_expected_at_the_switch_and_applies_it_from_its_start():
+    """mpc.predict_start: a replan started at step s with delay d starts from the reference's state at
+    ref_t + d, anchored on the measured pose; its plan is applied at s + d from its own step 0, and the
+    match-old-reference window is the step after its start."""
+    s = MpcSettings(horizon_steps=T, replan_steps=50, delay=15, predict_start=True)
+    sim = FakeSim()
+    planner = WalkingPlanner()
+    first = _walking_plan(0.0)
+    sim.runner.set_reference(_reference(first), 0)
+    ref0 = np.asarray(sim.runner.reference.base_pos)[:, 0].copy()
+    state = MpcState(next_replan=50, last_delay=15, current=first, current_start=0)
+    driver = SimulatedDelay(planner, s)
+    while not mpc_done(state, 170):
+        mpc_step(state, sim, driver, s)
+    r0, r1 = planner.requests[:2]
+    measured_x = float(standing_history(3).base_pos[-1][0])  # the fake robot never moves
+    # request at step 50: ref_t 50; the predicted start is 15 reference steps on, from the measured pose
+    assert r0.start.base_pos[0] == pytest.approx(measured_x + ref0[65] - ref0[50], abs=1e-6)
+    assert r0.old_mask.sum() == 1 and r0.old_mask[0] == 1.0
+    assert [(r.step, r.active_step, r.delay_steps) for r in state.replans] == [(50, 65, 15), (100, 115, 15), (150, 165, 15)]
+    # applied at step 65 from its step 0: five steps later the robot is compared with reference step 5
+    assert sim.runner.ref_t == 170 - 165
+    assert r1.elapsed == 50  # warm-start hand-over: the previous plan's start belongs to step 65, this one's to 115
+    assert state.current_start == 165
+    # off: the measured start and the delay window as before
+    _, _, plain = _run(MpcSettings(horizon_steps=T, replan_steps=50, delay=15), 60, planner=WalkingPlanner())
+    assert plain.requests[0].start.base_pos[0] == pytest.approx(measured_x, abs=1e-6)
+    assert plain.requests[0].old_mask.sum() == 16
+
+
+def test_predict_start_with_a_realtime_driver_holds_an_early_plan_and_skips_ahead_for_a_late_one():
+    clock = FakeClock()
+    s = MpcSettings(horizon_steps=150, replan_steps=50, delay=0, delay_mode="realtime", predict_start=True)
+    times = iter([0.5, 0.2, 0.8])  # replan 1 sets the expected delay (25 steps); 2 is early; 3 is late
+    planner = WalkingPlanner()
+    driver = RealtimeDriver(planner, s, clock=clock, sleep=clock.sleep)
+
+    def start(pending, state):
+        value = planner.plan(pending.request)
+        pending.handle = SlowFuture(clock, clock.t + next(times), value)
+
+    driver.start = start
+    sim = FakeSim()
+    first = _walking_plan(0.0)
+    sim.runner.set_reference(_reference(first), 0)
+    state = MpcState(next_replan=50, last_delay=0, current=first, current_start=0)
+    while not mpc_done(state, 200):
+        mpc_step(state, sim, driver, s)
+    driver.close()
+    measured_x = float(standing_history(3).base_pos[-1][0])
+    # replan 1: no delay measured yet, so no prediction; applied when ready (0.5 s = 25 steps). Replans 2
+    # and 3 start from the state 25 steps ahead (0.01 m per step): 2 is ready after 10 steps and held until
+    # its step 125; 3 is ready after 40, 15 steps late, and is followed from its step 15
+    assert planner.requests[0].start.base_pos[0] == pytest.approx(measured_x, abs=1e-6)
+    assert [r.start.base_pos[0] - measured_x for r in planner.requests[1:]] == pytest.approx([0.25, 0.25], abs=1e-6)
+    assert [(r.step, r.active_step) for r in state.replans] == [(50, 75), (100, 125), (150, 190)]
+    assert state.current_start == 175 and sim.runner.ref_t == 15 + (200 - 190)

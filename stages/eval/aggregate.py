@@ -102,6 +102,10 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
         "plan_seconds_p95": float(np.percentile(plans, 95)) if plans.size else None,
         "replan_seconds_p50": float(np.percentile(replans, 50)) if replans.size else None,
         "replan_seconds_p95": float(np.percentile(replans, 95)) if replans.size else None,
+        # MPC delays (control steps, each run's replans; absent in records written before they were kept)
+        "mean_delay_steps": _stats([m.get("mean_delay_steps") for m in ms])["mean"],
+        "max_delay_steps": _stats([m.get("max_delay_steps") for m in ms])["max"],
+        "missed_replans": _stats([m.get("missed_replans") for m in ms])["mean"],
         "realtime_factor_mean": _stats([m.get("realtime_factor") for m in ms])["mean"],
         "realtime_factor_total": dur / wall if wall > 0 else None,
         "failure_kinds": dict(sorted(kinds.items())),

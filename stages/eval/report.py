@@ -47,7 +47,8 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
         f"{_f(agg['plan_seconds_p50'], '{:.3g} s')} / {_f(agg['plan_seconds_p95'], '{:.3g} s')} | "
         f"{_f(agg['realtime_factor_total'], '{:.2f}')} |",
         *(["", f"MPC replans (each run's first plan left out): p50 {_f(agg['replan_seconds_p50'], '{:.3g} s')}, "
-            f"p95 {_f(agg['replan_seconds_p95'], '{:.3g} s')}."] if agg.get("replan_seconds_p50") is not None else []),
+            f"p95 {_f(agg['replan_seconds_p95'], '{:.3g} s')}" + _delays(agg) + "."]
+          if agg.get("replan_seconds_p50") is not None else []),
         "",
         "## Runs", "",
         "| seed | start | success | goals visited (reached) | collision steps | hole foot-steps | fell | end error | "
@@ -115,3 +116,11 @@ def plot_grid(path: str | Path, records: Sequence[Mapping[str, Any]], *, title: 
         fig.savefig(tmp, format="png", dpi=90)
     plt.close(fig)
     return Path(path)
+
+
+def _delays(agg: dict) -> str:
+    """``; delay mean .. (max ..) control steps, .. missed replan slots per run`` where the records have them."""
+    if agg.get("mean_delay_steps") is None:
+        return ""
+    return (f"; delay mean {agg['mean_delay_steps']:.1f} control steps (max {_f(agg.get('max_delay_steps'), '{:.0f}')}), "
+            f"{_f(agg.get('missed_replans'), '{:.2g}')} missed replan slots per run")

@@ -48,7 +48,8 @@ from stages.plan.scenario import parse_scenario
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
 METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "time_all_goals_s",
                "final_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "base_pos_err_m",
-               "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves")
+               "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
+               "mean_delay_steps", "p95_delay_steps", "max_delay_steps", "missed_replans")
 PATH_EVERY = 5  # control steps between stored base path points (0.1 s)
 MAX_MARKS = 200  # collision / hole-contact points stored per run
 _REPO = Path(__file__).resolve().parents[2]
@@ -66,8 +67,10 @@ def default_settings() -> dict[str, Any]:
 
 
 def delay_options(delay: str) -> dict[str, Any]:
-    """``--delay N | auto`` -> execute options (as ``gmmloco execute --delay``)."""
-    return {"mpc.delay_mode": "auto"} if delay == "auto" else {"mpc.delay": int(delay), "mpc.delay_mode": "fixed"}
+    """``--delay N | auto | realtime`` -> execute options (as ``gmmloco execute --delay`` / ``--realtime``)."""
+    if delay in ("auto", "realtime"):
+        return {"mpc.delay_mode": delay}
+    return {"mpc.delay": int(delay), "mpc.delay_mode": "fixed"}
 
 
 def resolve(sc: Any, seed: int, start: str, settings: Mapping[str, Any]) -> dict[str, Any]:

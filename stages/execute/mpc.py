@@ -59,6 +59,7 @@ class MpcSettings:
     match_old_ref: bool = True
     replan_on_goal: bool = False
     blend_steps: int = 0  # steps over which a new plan takes over from the old reference (0: at once)
+    predict_start: bool = False  # plan from the state predicted at the switch (latency compensation)
 
 
 class PlanRequest(NamedTuple):
@@ -83,6 +84,7 @@ class Pending:
     goal_index: int
     handle: Any = None  # driver data (the plan and its seconds, or a future)
     ready_step: int | None = None  # simulated delays: the step at which it is applied
+    offset: int = 0  # predict_start: the plan starts from the state predicted ``offset`` steps after ``started``
 
 
 @dataclasses.dataclass
@@ -95,7 +97,7 @@ class MpcState:
     fell: bool = False
     pending: Pending | None = None
     current: Any = None  # the plan result being executed
-    current_start: int = 0  # the control step its start state was taken at
+    current_start: int = 0  # the control step its start state belongs to (taken, or predicted for)
     replans: list[Replan] = dataclasses.field(default_factory=list)
     missed: int = 0  # replan slots that passed while an optimisation was still running
 
@@ -152,25 +154,85 @@ def replan_record(pending: Pending, active_step: int, result: Any, seconds: floa
                   float(result.best_reward), np.asarray(b.base_pos), np.asarray(b.feet_pos), np.asarray(b.contact), warm)
 
 
+def expected_delay(state: MpcState, settings: MpcSettings) -> int:
+    """The delay a replan that starts now is expected to have: the fixed one, else the last measured."""
+    return int(settings.delay) if settings.delay_mode == "fixed" else int(state.last_delay)
+
+
+def anchor(traj: AbsTrajectory, ref_xy: np.ndarray, ref_yaw: float, act_xy: np.ndarray, act_yaw: float) -> AbsTrajectory:
+    """``traj`` (world) moved by the planar rigid motion that takes the reference pose (ref_xy, ref_yaw)
+    onto the robot's (act_xy, act_yaw): base and feet xy rotated and shifted, headings turned; heights,
+    roll, pitch and contacts as they are."""
+    dyaw = float(wrap_angle(act_yaw - ref_yaw))
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    R = np.array([[c, -s], [s, c]])
+
+    def move(p: np.ndarray) -> np.ndarray:
+        p = np.array(p, float, copy=True)
+        p[..., :2] = (p[..., :2] - ref_xy) @ R.T + act_xy
+        return p
+
+    rpy = np.array(traj.base_rpy, float, copy=True)
+    rpy[..., 2] = wrap_angle(rpy[..., 2] + dyaw)
+    return AbsTrajectory(move(traj.base_pos), rpy, move(traj.feet_pos), np.asarray(traj.contact, float))
+
+
+def _ref_now(runner: Any) -> tuple[np.ndarray, float]:
+    """The base xy and heading of the reference step the robot is compared with now."""
+    ref, k = runner.reference, int(runner.ref_t)
+    return np.asarray(ref.base_pos)[k][:2], float(quat_to_rpy(np.asarray(ref.base_quat)[k][None])[0, 2])
+
+
+def predicted_history(runner: Any, history: AbsTrajectory, steps: int, n: int = 3) -> tuple[AbsTrajectory, int]:
+    """Latency compensation (ours): the last ``n`` steps of the state the robot is expected to be in
+    ``steps`` control steps from now, while it follows its current reference: the reference's steps up to
+    ref_t + steps, anchored (:func:`anchor`) so that the reference's current step lies on the robot's
+    measured pose (``history``'s last step). Returns (history, steps), ``steps`` cut to the reference's end."""
+    ref = runner.reference
+    L = int(ref.length)
+    steps = int(max(0, min(int(steps), L - 1 - int(runner.ref_t))))
+    if steps <= 0:
+        return history, 0
+    idx = np.clip(int(runner.ref_t) + steps - (n - 1) + np.arange(n), 0, L - 1)
+    future = AbsTrajectory(np.asarray(ref.base_pos)[idx], quat_to_rpy(np.asarray(ref.base_quat)[idx]),
+                           np.asarray(ref.feet_pos)[idx], np.asarray(ref.contact)[idx])
+    return anchor(future, *_ref_now(runner), *_measured_pose(history)), steps
+
+
+def _measured_pose(history: AbsTrajectory) -> tuple[np.ndarray, float]:
+    return np.asarray(history.base_pos[-1], float)[:2], float(history.base_rpy[-1][2])
+
+
 def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> None:
-    """Begin a replan from the current state (the old reference keeps playing)."""
-    start_now = start_state_from_abs(_history(sim))
+    """Begin a replan from the current state (the old reference keeps playing); with ``predict_start``
+    from the state predicted at the step the plan is expected to be applied (:func:`predicted_history`)."""
+    history = measured = _history(sim)
+    offset = 0
+    if settings.predict_start and state.current is not None and sim.runner.reference is not None:
+        history, offset = predicted_history(sim.runner, measured, expected_delay(state, settings))
+    start_now = start_state_from_abs(history)
     old, mask = None, None
     if settings.match_old_ref:
-        old, _ = old_reference(sim.runner, settings.horizon_steps)
-        mask = delay_mask(settings.horizon_steps, state.last_delay)
+        old, valid = old_reference(sim.runner, settings.horizon_steps + offset)
+        if offset:  # the plan starts where the old reference is expected to be: it compares the step after
+            old = anchor(AbsTrajectory(*(np.asarray(a)[offset:] for a in old)), *_ref_now(sim.runner),
+                         *_measured_pose(measured))
+            mask = delay_mask(settings.horizon_steps, 0, valid[offset:])
+        else:
+            mask = delay_mask(settings.horizon_steps, state.last_delay)
     goals = sim.scene.goals
     goal = tuple(goals[sim.goal_index]) if goals else None
-    req = PlanRequest(start_now, goal, old, mask, state.step, state.current, state.step - state.current_start)
-    state.pending = Pending(req, state.step, sim.goal_index)
+    req = PlanRequest(start_now, goal, old, mask, state.step, state.current, state.step + offset - state.current_start)
+    state.pending = Pending(req, state.step, sim.goal_index, offset=offset)
     driver.start(state.pending, state)
 
 
 def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: bool, blend_steps: int = 0) -> None:
-    """The pending plan becomes the policy's reference from its step d = now - started (its first
-    ``blend_steps`` steps from there blended with the old reference, :func:`blend_switch`)."""
+    """The pending plan becomes the policy's reference from its step d = now - (started + offset), the
+    step of the state it starts from (its first ``blend_steps`` steps from there blended with the old
+    reference, :func:`blend_switch`)."""
     p = state.pending
-    d = state.step - p.started
+    d = state.step - p.started - p.offset
     sim.plan_index += 1
     plan_abs = result.best_abs
     if blend_steps > 0 and sim.runner.reference is not None:
@@ -178,17 +240,18 @@ def apply_plan(state: MpcState, sim: Any, result: Any, seconds: float, warm: boo
         plan_abs = blend_switch(plan_abs, old, valid, d, int(blend_steps))
     sim.runner.set_reference(sim.reference(p.request.start, plan_abs, active_from=d), d)
     state.replans.append(replan_record(p, state.step, result, seconds, warm))
-    state.last_delay = d
-    state.current, state.current_start = result, p.started
+    state.last_delay = state.step - p.started
+    state.current, state.current_start = result, p.started + p.offset
     state.pending = None
 
 
 def _apply_if_ready(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> None:
-    if state.pending is None:
+    p = state.pending
+    if p is None or state.step < p.started + p.offset:  # a plan from a predicted start waits for its step
         return
-    ready = driver.poll(state.pending, state)
+    ready = driver.poll(p, state)
     if ready is not None:
-        started = state.pending.started
+        started = p.started
         state.missed += max(0, (state.step - started - 1) // settings.replan_steps)  # slots that passed meanwhile
         apply_plan(state, sim, *ready, blend_steps=settings.blend_steps)
         state.next_replan = started + settings.replan_steps

@@ -38,6 +38,8 @@ Execute keys::
       fallback_iterations: 20 # GMMVI iterations of that re-plan (0: the first plan's, mpc.iterations)
       context_clip: 3.0    # every plan's decoder context clipped to the VAE's training mean +- this many std (0: off)
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
+      predict_start: false # replans start from the state predicted for the step they are applied at (the
+                           # current reference followed over the expected delay, anchored on the measured pose)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
@@ -102,6 +104,7 @@ def default_config() -> dict[str, Any]:
             "fallback_iterations": 20,
             "context_clip": 3.0,
             "blend_steps": 0,
+            "predict_start": False,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
     }
@@ -145,6 +148,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
     require(isinstance(m["blend_steps"], int) and 0 <= m["blend_steps"] <= m["replan_steps"],
             f"mpc.blend_steps must be an integer in [0, mpc.replan_steps], got {m['blend_steps']!r}")
+    require(isinstance(m["predict_start"], bool), f"mpc.predict_start must be true or false, got {m['predict_start']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
     require(m["replan_steps"] < steps, f"mpc.replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
@@ -263,7 +267,8 @@ def mpc_settings(cfg: dict[str, Any], horizon_steps: int) -> MpcSettings:
     m = cfg["execute"]["mpc"]
     return MpcSettings(horizon_steps=horizon_steps, replan_steps=int(m["replan_steps"]), delay=int(m["delay"]),
                        delay_mode=str(m["delay_mode"]), match_old_ref=bool(m["match_old_ref"]),
-                       replan_on_goal=bool(m["replan_on_goal"]), blend_steps=int(m["blend_steps"]))
+                       replan_on_goal=bool(m["replan_on_goal"]), blend_steps=int(m["blend_steps"]),
+                       predict_start=bool(m["predict_start"]))
 
 
 def mpc_planner(model: Any, sc: Scenario, cfg: dict[str, Any]) -> MpcPlanner:
