@@ -14,6 +14,18 @@ becomes the policy's reference from its own step d = (this step - the step it st
 robot keeps following the old reference while the optimisation "runs"; (3) the simulation advances
 one control step.
 
+Latency compensation (ours, ``predict_start``): the thesis's replan starts from the measured state and
+relies on the match-old-reference reward to make the new plan agree with the old reference over the
+expected delay window, at whose end it takes over. With 5 x 20-sample replans that agreement is loose,
+and it gets worse with the window: at a 45-step delay a 25 s slalom had 9 cm base jumps at the switches
+(1.7 cm at 15 steps) and fell. With ``predict_start`` a replan starts instead from the state the robot is
+expected to be in when the plan is applied: its current reference followed for the expected delay (the
+fixed delay, else the last measured one), moved rigidly so that the reference's current step lies on
+the measured pose (:func:`predicted_history`); the plan is applied at that step from its own step 0
+(an early plan waits for it, a late one is followed from the steps it is late), and the match-old-
+reference window shrinks to the first planned step. Sampling-based MPC on robots compensates its
+latency the same way (plan from the predicted state at the time the command takes effect).
+
 When an optimisation is ready is the driver's business (:class:`SimulatedDelay`: a fixed number of
 steps, or the measured planning time rounded up to control steps, the plan itself computed at once;
 :class:`RealtimeDriver` in :mod:`stages.execute.realtime`: the planner runs beside a wall-clock
