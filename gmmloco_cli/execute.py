@@ -57,6 +57,7 @@ def execute(
     realtime: bool = typer.Option(False, "--realtime", help="MPC: simulate at wall-clock speed with the planner running beside it; plans apply when they are ready (the true delay)."),
     warm_start: bool | None = typer.Option(None, "--warm-start/--no-warm-start", help="MPC: start each replan from the previous plan [mpc.warm_start]."),
     no_match_old_ref: bool = typer.Option(False, "--no-match-old-ref", help="MPC: switch off the match-old-reference reward."),
+    predict_start: bool | None = typer.Option(None, "--predict-start/--no-predict-start", help="MPC: replans start from the state expected when they are applied (latency compensation) [mpc.predict_start: on]."),
     replan_on_goal: bool = typer.Option(False, "--replan-on-goal", help="MPC: also replan as soon as a goal is reached (not only every 1 s)."),
     duration: float | None = typer.Option(None, "--duration", help="Seconds to run [open loop: the plan's length; MPC: the scenario's]."),
     iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations per plan [open loop: the scenario's; MPC: mpc.iterations, 70]."),
@@ -84,6 +85,7 @@ def execute(
     if mpc:
         options.update({"mpc.iterations": iterations, "mpc.replan_on_goal": replan_on_goal or None,
                         "mpc.match_old_ref": False if no_match_old_ref else None, "mpc.warm_start": warm_start,
+                        "mpc.predict_start": predict_start,
                         "mpc.delay_mode": "realtime" if realtime else options.get("mpc.delay_mode")})
     else:
         options["iterations"] = iterations
@@ -103,7 +105,8 @@ def execute(
         log(f"execute --mpc: {sc.name}, {inputs.vae_label}, horizon {pcfg['horizon_s']} s, {pcfg['iterations']} iterations"
             f" (replans {m['replan_iterations'] or pcfg['iterations']}{', warm' if m['warm_start'] else ''}"
             f"{', polish ' + str(pcfg['polish']['steps']) if pcfg['polish']['steps'] else ''}), delay {delay_text}, "
-            f"match-old-ref {'on' if m['match_old_ref'] else 'off'} (compiling the planner once)")
+            f"match-old-ref {'on' if m['match_old_ref'] else 'off'}, predicted start {'on' if m['predict_start'] else 'off'}"
+            " (compiling the planner once)")
     elif inputs.plan is None:
         log(f"execute: planning {sc.name} ({pcfg['horizon_s']} s, {pcfg['iterations']} iterations) with {inputs.vae_label}")
     with progress() as pr:

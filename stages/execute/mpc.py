@@ -71,7 +71,8 @@ class MpcSettings:
     match_old_ref: bool = True
     replan_on_goal: bool = False
     blend_steps: int = 0  # steps over which a new plan takes over from the old reference (0: at once)
-    predict_start: bool = False  # plan from the state predicted at the switch (latency compensation)
+    predict_start: bool = False  # plan from the state predicted at the switch (latency compensation; the
+                                 # execute config's default is on)
 
 
 class PlanRequest(NamedTuple):
@@ -357,6 +358,7 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     out.update(delay_stats(state.replans))
     out["delay"] = settings.delay_mode if settings.delay_mode != "fixed" else int(settings.delay)
     out["match_old_ref"] = bool(settings.match_old_ref)
+    out["predict_start"] = bool(settings.predict_start)
     out["replan_on_goal"] = bool(settings.replan_on_goal)
     out["warm_replans"] = int(sum(r.warm for r in state.replans))
     out["missed_replans"] = int(state.missed)

@@ -38,7 +38,7 @@ Execute keys::
       fallback_iterations: 20 # GMMVI iterations of that re-plan (0: the first plan's, mpc.iterations)
       context_clip: 3.0    # every plan's decoder context clipped to the VAE's training mean +- this many std (0: off)
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
-      predict_start: false # replans start from the state predicted for the step they are applied at (the
+      predict_start: true  # replans start from the state predicted for the step they are applied at (the
                            # current reference followed over the expected delay, anchored on the measured pose)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
@@ -104,7 +104,7 @@ def default_config() -> dict[str, Any]:
             "fallback_iterations": 20,
             "context_clip": 3.0,
             "blend_steps": 0,
-            "predict_start": False,
+            "predict_start": True,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
     }
