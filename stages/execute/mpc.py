@@ -128,14 +128,14 @@ def _history(sim: Any, n: int = 3) -> AbsTrajectory:
                          np.asarray([log.feet_pos[i] for i in idx], float), np.asarray([log.contact[i] for i in idx], float))
 
 
-def old_reference(runner: Any, horizon_steps: int) -> tuple[AbsTrajectory, np.ndarray]:
-    """The reference the policy follows now, aligned with a plan that starts at the current step:
-    (step k = the reference step one after the current one plus k, the [T] 0/1 mask of the steps the
-    old reference still has)."""
+def old_reference(runner: Any, horizon_steps: int, ahead: int = 0) -> tuple[AbsTrajectory, np.ndarray]:
+    """The reference the policy follows now, aligned with a plan that starts ``ahead`` steps after the
+    current one: (step k = the reference step ahead + 1 + k after the current one, the [T] 0/1 mask of
+    the steps the old reference still has)."""
     ref = runner.reference
     old = AbsTrajectory(np.asarray(ref.base_pos)[1:], quat_to_rpy(np.asarray(ref.base_quat)[1:]),
                         np.asarray(ref.feet_pos)[1:], np.asarray(ref.contact)[1:])
-    return align_old_reference(old, runner.ref_t, horizon_steps)
+    return align_old_reference(old, runner.ref_t + int(ahead), horizon_steps)
 
 
 def blend_switch(new_abs: AbsTrajectory, old: AbsTrajectory, valid: np.ndarray, d: int, steps: int) -> AbsTrajectory:
@@ -226,11 +226,10 @@ def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSett
     start_now = start_state_from_abs(history)
     old, mask = None, None
     if settings.match_old_ref:
-        old, valid = old_reference(sim.runner, settings.horizon_steps + offset)
+        old, valid = old_reference(sim.runner, settings.horizon_steps, ahead=offset)
         if offset:  # the plan starts where the old reference is expected to be: it compares the step after
-            old = anchor(AbsTrajectory(*(np.asarray(a)[offset:] for a in old)), *_ref_now(sim.runner),
-                         *_measured_pose(measured))
-            mask = delay_mask(settings.horizon_steps, 0, valid[offset:])
+            old = anchor(old, *_ref_now(sim.runner), *_measured_pose(measured))
+            mask = delay_mask(settings.horizon_steps, 0, valid)
         else:
             mask = delay_mask(settings.horizon_steps, state.last_delay)
     goals = sim.scene.goals
