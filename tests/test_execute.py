@@ -250,6 +250,13 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
         stage.resolve_config(sc, mode="mpc", sets=["mpc.replan=3"])
     pl = stage.resolve_config(sc, mode="mpc", sets=["mpc.polish_steps=7", "mpc.polish_lr=0.25"])["plan"]
     assert pl["polish"]["steps"] == 7 and pl["polish"]["lr"] == 0.25  # MPC's polish sets the plan's
+    # MPC plans pay for climbing the path distance (mpc.rise_gain sets the plan's), open-loop plans do not
+    assert pl["goal_distance"]["rise_gain"] == 5.0 and pl["goal_distance"]["rise_slack"] == 0.2
+    assert stage.resolve_config(sc, mode="mpc", sets=["mpc.rise_gain=0"])["plan"]["goal_distance"]["rise_gain"] == 0.0
+    assert stage.resolve_config(sc, mode="open_loop")["plan"]["goal_distance"]["rise_gain"] == 0.0
+    for bad in ("mpc.rise_gain=-1", "mpc.rise_gain=nan"):
+        with pytest.raises(UsageError, match="mpc.rise_gain"):
+            stage.resolve_config(sc, mode="mpc", sets=[bad])
     for bad in ("mpc.polish_lr=0", "mpc.polish_lr=-1"):
         with pytest.raises(UsageError, match="mpc.polish_lr"):
             stage.resolve_config(sc, mode="mpc", sets=[bad])

@@ -149,3 +149,34 @@ def test_auto_takes_the_path_distance_only_when_holes_lengthen_the_way():
     assert not uses_geodesic({**cfg, "metric": "euclidean"}, wall)
     with pytest.raises(UsageError, match="step_over, straddle, hole_inflate and detour must be >= 0"):
         resolve_config(wall, "autoregressive", sets=["goal_distance.straddle=-1"])
+
+
+def test_a_plan_that_climbs_the_path_distance_gains_nothing_by_it():
+    """goal_distance.rise_gain: a plan straight through the box (its grown region) ends nearer the goal,
+    but how far it climbed the path distance above its start is added to the end distance; a plan up the
+    gap (the field falls all the way) is unchanged."""
+    sc = parse_scenario({"name": "t", "start": {"xy": [0.0, -0.6]}, "goals": {"end": list(GOAL)},
+                         "obstacles": {"rectangles": [{"center": [0, 0], "size": [0.5, 0.5]}]}})
+    tasks = {g: build_task(sc, resolve_config(sc, "autoregressive", sets=[f"goal_distance.rise_gain={g}",
+                                                                          "goal_distance.rise_slack=0.2"]), 25)
+             for g in (0, 5)}
+    assert float(tasks[5].goal_field.active) == 1.0 and float(tasks[5].goal_field.rise_gain) == 5.0
+    f = tasks[0].goal_field
+
+    def plan(x, y):
+        d = _decoded_at((0.0, 0.0), T=25)
+        return d._replace(abs=d.abs._replace(base_pos=d.abs.base_pos.at[:, 0].set(x).at[:, 1].set(y)))
+
+    def reward(d, g):
+        return float(R.r_goal_pos_end(d, None, tasks[g], R.RewardStatic()))
+
+    through = plan(0.0, jnp.linspace(-0.6, 0.6, 25))
+    vals = np.asarray(field_distance(f, through.abs.base_pos[:, :2]))
+    assert vals.max() - vals[0] > 1.0  # the way through climbs the field
+    assert reward(through, 5) < reward(through, 0) - 1.0
+    up_the_gap = plan(-0.6, jnp.linspace(-1.0, 0.4, 25))
+    gv = np.asarray(field_distance(f, up_the_gap.abs.base_pos[:, :2]))
+    assert gv.max() - gv[0] < 0.2
+    assert reward(up_the_gap, 5) == pytest.approx(reward(up_the_gap, 0), rel=1e-6)
+    with pytest.raises(UsageError, match="rise_gain and rise_slack must be >= 0"):
+        resolve_config(sc, "autoregressive", sets=["goal_distance.rise_gain=-1"])

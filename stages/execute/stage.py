@@ -40,6 +40,8 @@ Execute keys::
       blend_steps: 0       # a new plan takes over from the old reference linearly over this many steps (0: at once)
       predict_start: true  # replans start from the state predicted for the step they are applied at (the
                            # current reference followed over the expected delay, anchored on the measured pose)
+      rise_gain: 5.0       # MPC plans pay for climbing the path distance on their way (sets the plan's
+                           # goal_distance.rise_gain; stages/plan/navigation.py); 0: the end point only
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
@@ -105,6 +107,7 @@ def default_config() -> dict[str, Any]:
             "context_clip": 3.0,
             "blend_steps": 0,
             "predict_start": True,
+            "rise_gain": 5.0,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
     }
@@ -138,6 +141,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(m["fallback_iterations"], int) and m["fallback_iterations"] >= 0,
             f"mpc.fallback_iterations must be an integer >= 0 (0: as mpc.iterations), got {m['fallback_iterations']!r}")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
+    require(isinstance(m["rise_gain"], (int, float)) and not isinstance(m["rise_gain"], bool) and m["rise_gain"] >= 0,
+            f"mpc.rise_gain must be a number >= 0 (0: off), got {m['rise_gain']!r}")
     require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
             f"mpc.polish_steps must be an integer >= 0, got {m['polish_steps']!r}")
     require(isinstance(m["polish_lr"], (int, float)) and m["polish_lr"] > 0,
@@ -178,7 +183,8 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     plan_opts: dict[str, Any] = {}
     if cfg["mode"] == "mpc":
         plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
-                     "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"]}}
+                     "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"]},
+                     "goal_distance": {"rise_gain": cfg["mpc"]["rise_gain"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
         pcfg = merge(pcfg, part)

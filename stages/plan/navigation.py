@@ -21,6 +21,13 @@ fit between the left and right feet): a 0.15 m strip across the way is gone roun
 Crosswalk strip is walked along (the base above it, the feet either side), a 0.15 m checkerboard cell
 never blocks. ``metric: auto`` uses the field when the scene has obstacles, or holes that make a leg of
 the walk at least ``detour`` longer than without them.
+
+The end-goal reward looks at the plan's last step only, so a plan can end on the far side of a region
+the path goes round (a blocking hole, an obstacle's grown margin) with its feet stepping over or its
+base grazing it: its end is nearer the goal than that of the plan that goes round. ``rise_gain`` closes
+that shortcut: the end's path distance grows by rise_gain x (the largest path distance along the plan -
+the one at its first step - ``rise_slack``)+, so a plan gains nothing by climbing the field on its way.
+``rise_slack`` leaves the small climbs of plans that pass an obstacle's margin or overshoot a goal.
 """
 
 from __future__ import annotations
@@ -50,6 +57,10 @@ DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
     "hole_inflate": 0.3,  # m a blocking hole grows by (the feet reach about 0.19 m ahead of the base; 0.3
                           # chosen over 0.2 on the families' tuning seeds 0-7, examples/scenarios/README.md)
     "detour": 0.05,  # auto: holes alone switch the path distance on when they make a leg this much longer
+    # a plan must not climb the path distance on its way (e.g. step over a hole the path goes round): the
+    # end-goal distance grows by rise_gain x (max over the plan - at its first step - rise_slack)+
+    "rise_gain": 0.0,  # 0: the end only (open-loop plans); MPC plans take execute's mpc.rise_gain (5)
+    "rise_slack": 0.2,  # m a plan may climb without cost (passing an obstacle's inflated margin, a goal overshot)
 }
 METRICS = ("euclidean", "geodesic", "auto")
 
@@ -121,10 +132,10 @@ def _holes_lengthen(legs: tuple, hole_circles: tuple, hole_rects: tuple, grid: t
     return False
 
 
-def _field(values: np.ndarray, lo: np.ndarray, side: float) -> GoalField:
+def _field(values: np.ndarray, lo: np.ndarray, side: float, rise_gain: float = 0.0, rise_slack: float = 0.0) -> GoalField:
     """An active field of grid values [n, n] over the square of side ``side`` from ``lo``."""
     f = np.float32
-    return GoalField(values, np.asarray(lo, f), f(side / (values.shape[0] - 1)), f(1.0))
+    return GoalField(values, np.asarray(lo, f), f(side / (values.shape[0] - 1)), f(1.0), f(rise_gain), f(rise_slack))
 
 
 @struct.dataclass
@@ -135,11 +146,13 @@ class GoalField:
     origin: Any  # [2]
     cell: Any  # []
     active: Any  # []
+    rise_gain: Any = np.float32(0.0)  # [] see DEFAULT_GOAL_DISTANCE
+    rise_slack: Any = np.float32(0.0)  # [] m
 
 
 def inactive_field() -> GoalField:
     f = np.float32
-    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0))
+    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0), f(0.0), f(0.0))
 
 
 _MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]
@@ -227,7 +240,7 @@ def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
     lo, side = grid_bounds(points, circles + hc, rects + hr, float(settings["margin"]))
     values = _cached(tuple(map(float, goal)), circles, rects, tuple(map(float, lo)), side, n,
                      float(settings["inflate"]), float(settings["blocked_cost"]), holes if (hc or hr) else None)
-    return _field(values, lo, side)
+    return _field(values, lo, side, float(settings.get("rise_gain", 0.0)), float(settings.get("rise_slack", 0.0)))
 
 
 def field_distance(field: GoalField, xy: Any) -> Any:

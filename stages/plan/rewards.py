@@ -262,8 +262,16 @@ def goal_end_error(xy, task):
 
 
 def r_goal_pos_end(d, start, task, static):
-    """Eq. 36: Huber distance of the final base xy to the end goal (if active)."""
-    return -0.5 * goal_end_error(d.abs.base_pos[-1, :2], task) * task.goal_end_active
+    """Eq. 36: Huber distance of the final base xy to the end goal (if active). With the path distance
+    (ours), the distance is that of the end plus ``rise_gain`` x how far the plan climbed the path
+    distance above its first step, beyond ``rise_slack``: a plan that steps over a hole the path goes
+    round (or cuts through an obstacle's margin) ends nearer the goal, but gains nothing by it."""
+    f = task.goal_field
+    dist = field_distance(f, d.abs.base_pos[:, :2])  # [T]
+    rise = jnp.maximum(jnp.max(dist) - dist[0] - f.rise_slack, 0.0)
+    path = huber(dist[-1] + f.rise_gain * rise, task.tol["delta_lin"])
+    err = jnp.where(f.active > 0, path, goal_end_error(d.abs.base_pos[-1, :2], task))
+    return -0.5 * err * task.goal_end_active
 
 
 def r_goal_angle_end(d, start, task, static):

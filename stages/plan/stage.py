@@ -157,6 +157,7 @@ def check_config(cfg: dict[str, Any]) -> None:
             "goal_distance needs inflate >= 0, margin >= 0 and blocked_cost >= 1")
     require(all(gd[k] >= 0 for k in ("step_over", "straddle", "hole_inflate", "detour")),
             "goal_distance.step_over, straddle, hole_inflate and detour must be >= 0")
+    require(gd["rise_gain"] >= 0 and gd["rise_slack"] >= 0, "goal_distance.rise_gain and rise_slack must be >= 0")
 
 
 def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
