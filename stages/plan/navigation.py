@@ -152,7 +152,7 @@ class GoalField:
 
 def inactive_field() -> GoalField:
     f = np.float32
-    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0), f(0.0), f(0.0))
+    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0))
 
 
 _MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]

@@ -252,12 +252,13 @@ def r_goal_pos_mid(d, start, task, static):
     return -0.5 * jnp.sum(huber(err, task.tol["delta_lin"])) * task.goal_mid_active
 
 
-def goal_end_error(xy, task):
+def goal_end_error(xy, task, climb=0.0):
     """Huber error of base positions xy [..., 2] to the end goal -> [...]: Eq. 36 (per-axis Huber of
-    the straight-line error), or the Huber of the path distance when the task's goal field is active."""
+    the straight-line error), or the Huber of the path distance (plus ``climb``, m) when the task's goal
+    field is active."""
     delta = task.tol["delta_lin"]
     straight = jnp.sum(huber(xy - task.goal_end, delta), -1)
-    path = huber(field_distance(task.goal_field, xy), delta)
+    path = huber(field_distance(task.goal_field, xy) + climb, delta)
     return jnp.where(task.goal_field.active > 0, path, straight)
 
 
@@ -268,10 +269,8 @@ def r_goal_pos_end(d, start, task, static):
     round (or cuts through an obstacle's margin) ends nearer the goal, but gains nothing by it."""
     f = task.goal_field
     dist = field_distance(f, d.abs.base_pos[:, :2])  # [T]
-    rise = jnp.maximum(jnp.max(dist) - dist[0] - f.rise_slack, 0.0)
-    path = huber(dist[-1] + f.rise_gain * rise, task.tol["delta_lin"])
-    err = jnp.where(f.active > 0, path, goal_end_error(d.abs.base_pos[-1, :2], task))
-    return -0.5 * err * task.goal_end_active
+    climb = f.rise_gain * jnp.maximum(jnp.max(dist) - dist[0] - f.rise_slack, 0.0)
+    return -0.5 * goal_end_error(d.abs.base_pos[-1, :2], task, climb) * task.goal_end_active
 
 
 def r_goal_angle_end(d, start, task, static):
