@@ -22,8 +22,8 @@ from stages.robot.constants import CONTROL_DT
 from stages.shipped import DATASET, POLICY
 
 JSON_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "fell", "collisions",
-             "step_obstacle_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m", "replans",
-             "mean_plan_seconds", "realtime_factor")
+             "step_obstacle_contacts", "step_obstacle_near_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m",
+             "replans", "mean_plan_seconds", "realtime_factor")
 
 
 def parse_delay(delay: str | None) -> dict:

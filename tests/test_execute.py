@@ -67,6 +67,21 @@ def test_step_obstacle_contacts_and_events():
     assert M.fell(np.array([[0, 0, 0.3], [0, 0, 0.05]]), np.tile([1.0, 0, 0, 0], (2, 1)))
 
 
+def test_hole_contacts_count_feet_touching_the_floor_only():
+    """A foot over a hole counts when its sphere touches the floor (centre below the foot radius), not
+    when it passes the edge in the air within the 1 cm of the policy's contact label."""
+    scene = SceneSpec(step_obstacles=(Circle(0.0, 0.0, 0.1),))
+    feet = np.zeros((4, 4, 3))
+    feet[:, 1:, 0] = 1.0  # only FL is at the hole
+    feet[:, :, 2] = [[0.002], [0.021], [0.025], [0.05]]  # stance (sunk into the soft floor), touching, in the air x2
+    hit = M.hole_contacts(scene, feet)
+    assert hit[:, 0].tolist() == [True, True, False, False] and not hit[:, 1:].any()
+    assert M.touching(feet)[:, 1].tolist() == [True, True, False, False]  # away from the hole: just the height
+    label = feet[..., 2] < 0.032  # the label: within 1 cm of the floor
+    assert M.step_obstacle_contacts(scene, feet, M.touching(feet)) == 2
+    assert M.step_obstacle_contacts(scene, feet, label) == 3
+
+
 def test_execute_cli_errors(run_cli, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nobstacles:\n  circles: [{center: [0, 0]}]\n")
@@ -210,7 +225,10 @@ def test_rollout_report(mpc_run):
     ref = feet.copy()
     ref[1, 0, :2] = (1.5, 0.0)  # ... but the reference put it outside at the second
     sc = rr.step_contacts(scene, feet, np.ones((2, 4)), ref)
-    assert sc == {"total": 2, "from_plan": 1, "from_tracking": 1, "by_foot": {"FL": 2, "FR": 0, "RL": 0, "RR": 0}}
+    assert sc == {"total": 2, "near": 2, "from_plan": 1, "from_tracking": 1, "by_foot": {"FL": 2, "FR": 0, "RL": 0, "RR": 0}}
+    feet[1, 0, 2] = 0.03  # lifting off: within 1 cm of the floor (the label), not touching it
+    sc = rr.step_contacts(scene, feet, np.ones((2, 4)), ref)
+    assert sc["total"] == 1 and sc["near"] == 2 and sc["from_tracking"] == 0
     from stages.execute.store import read_rollout
 
     rep = rr.report(mpc_run[2])

@@ -94,6 +94,9 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
         "mean_collision_steps": _stats([m["collision_steps"] for m in ms])["mean"],
         "hole_contact_rate": _rate([m["step_obstacle_contacts"] > 0 for m in ms]),
         "mean_hole_contacts": _stats([m["step_obstacle_contacts"] for m in ms])["mean"],
+        # feet within 1 cm of the floor over a hole (the policy's contact label; absent in older records)
+        "near_hole_contact_rate": _rate([m["step_obstacle_near_contacts"] > 0 for m in ms
+                                         if m.get("step_obstacle_near_contacts") is not None]),
         "fall_rate": _rate([bool(m["fell"]) for m in ms]),
         "time_to_complete_s": _stats([m.get("time_all_goals_s") for m in ms]),
         "final_goal_error_m": _stats([m.get("final_goal_error_m") for m in ms]),

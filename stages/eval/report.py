@@ -32,6 +32,12 @@ def _pct(v: float | None) -> str:
     return "-" if v is None else f"{100 * v:.0f} %"
 
 
+def _near(m: Mapping[str, Any]) -> str:
+    """`` (n)``: the run's foot-steps over a hole within 1 cm of the floor, where the record has them."""
+    near = m.get("step_obstacle_near_contacts")
+    return "" if near is None else f" ({near})"
+
+
 def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence[Mapping[str, Any]]) -> str:
     """The summary: one aggregate table and one row per run (seed order)."""
     lo, hi = agg["success_ci95"]
@@ -49,9 +55,12 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
         *(["", f"MPC replans (each run's first plan left out): p50 {_f(agg['replan_seconds_p50'], '{:.3g} s')}, "
             f"p95 {_f(agg['replan_seconds_p95'], '{:.3g} s')}" + _delays(agg) + "."]
           if agg.get("replan_seconds_p50") is not None else []),
+        *(["", "Hole contact: a foot touching the floor inside a hole. Runs with a foot within 1 cm of the floor "
+            f"over a hole (the policy's contact label; in brackets below): {_pct(agg['near_hole_contact_rate'])}."]
+          if agg.get("near_hole_contact_rate") is not None else []),
         "",
         "## Runs", "",
-        "| seed | start | success | goals visited (reached) | collision steps | hole foot-steps | fell | end error | "
+        "| seed | start | success | goals visited (reached) | collision steps | hole foot-steps (within 1 cm) | fell | end error | "
         "all goals at | mean plan | RTF | why not |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -59,7 +68,7 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
         m = r["metrics"]
         lines.append(
             f"| {r['seed']} | {r['start']} | {_f(bool(r['success']))} | {m['goals_visited']}/{m['goals_total']} "
-            f"({m['goals_reached']}) | {m['collision_steps']} | {m['step_obstacle_contacts']} | {_f(bool(m['fell']))} | "
+            f"({m['goals_reached']}) | {m['collision_steps']} | {m['step_obstacle_contacts']}{_near(m)} | {_f(bool(m['fell']))} | "
             f"{_f(m.get('final_goal_error_m'), '{:.2f} m')} | {_f(m.get('time_all_goals_s'), '{:.1f} s')} | "
             f"{_f(m.get('mean_plan_seconds'), '{:.3g} s')} | {_f(m.get('realtime_factor'), '{:.2f}')} | "
             f"{'; '.join(r['failures'])} |")

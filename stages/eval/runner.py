@@ -42,13 +42,13 @@ from stages.errors import GmmlocoError, UsageError
 from stages.eval.aggregate import failures
 from stages.eval.jobs import Job
 from stages.execute import stage as execute_stage
-from stages.execute.metrics import in_step_obstacle
+from stages.execute.metrics import hole_contacts
 from stages.plan.scenario import parse_scenario
 
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
 METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "time_all_goals_s",
-               "final_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "base_pos_err_m",
-               "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
+               "final_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "step_obstacle_near_contacts",
+               "base_pos_err_m", "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
                "mean_delay_steps", "p95_delay_steps", "max_delay_steps", "missed_replans")
 PATH_EVERY = 5  # control steps between stored base path points (0.1 s)
 MAX_MARKS = 200  # collision / hole-contact points stored per run
@@ -126,7 +126,7 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
     base = np.asarray(lg["base_pos"], float)[:, :2]
     metrics = _jsonable(metrics)
     hit = np.asarray(lg["collisions"]) > 0
-    holes = in_step_obstacle(out.scene, np.asarray(lg["feet_pos"], float)) & (np.asarray(lg["contact"]) > 0.5)
+    holes = hole_contacts(out.scene, np.asarray(lg["feet_pos"], float))
     why = failures(metrics, mode, sc.reach_tolerance)
     return {
         "seed": int(job["seed"]), "key": job["key"], "start": job["start"], "scenario": job["scenario"],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from stages.execute.scene import SceneSpec, inside
+from stages.robot import constants
 from stages.robot.rotations import quat_conj, quat_mul, quat_to_matrix, rpy_to_matrix, rpy_to_quat
 
 
@@ -40,8 +41,25 @@ def in_step_obstacle(scene: SceneSpec, feet_pos: np.ndarray) -> np.ndarray:
     return hit
 
 
+def touching(feet_pos: np.ndarray) -> np.ndarray:
+    """Whether each foot touches the (flat, z = 0) floor: its sphere centre is lower than the foot radius,
+    i.e. MuJoCo has a foot-floor contact (the menagerie feet carry no contact margin). feet_pos [T,4,3]
+    -> bool [T,4]. The policy's contact label (centre below radius + ``env.contact_height``, 1 cm) also
+    counts a foot up to 1 cm above the floor as in contact: at lift-off and touchdown a foot passing a
+    hole's edge in the air is "in contact" by the label, and the label is what the hole metric used before
+    (kept as ``step_obstacle_near_contacts``)."""
+    return np.asarray(feet_pos)[..., 2] < constants.FOOT_RADIUS
+
+
+def hole_contacts(scene: SceneSpec, feet_pos: np.ndarray) -> np.ndarray:
+    """bool [T,4]: the foot touches the floor at a point inside a step obstacle (on flat ground the
+    sphere's contact point lies under its centre). feet_pos [T,4,3] world."""
+    return in_step_obstacle(scene, feet_pos) & touching(feet_pos)
+
+
 def step_obstacle_contacts(scene: SceneSpec, feet_pos: np.ndarray, contact: np.ndarray) -> int:
-    """Number of (step, foot) pairs with the foot in contact inside a step obstacle. feet_pos [T,4,3]."""
+    """Number of (step, foot) pairs with the foot in contact inside a step obstacle. feet_pos [T,4,3];
+    ``contact`` [T,4] says which feet count as in contact (:func:`touching` for the run metric)."""
     return int(np.sum(in_step_obstacle(scene, feet_pos) & contact.astype(bool)))
 
 

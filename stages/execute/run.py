@@ -199,7 +199,10 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "fell": metrics.fell(log["base_pos"], log["base_quat"]) if len(log["time"]) else False,
         "collisions": metrics.contact_events(log["collisions"]),
         "collision_steps": int(np.sum(np.asarray(log["collisions"]) > 0)),
-        "step_obstacle_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], log["contact"] > 0.5),
+        # feet touching the floor inside a hole (the success criterion); "near": the policy's contact label
+        # (the foot within 1 cm of the floor), the definition before 2026-12-17 late
+        "step_obstacle_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], metrics.touching(log["feet_pos"])),
+        "step_obstacle_near_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], log["contact"] > 0.5),
         "base_pos_err_m": float(np.mean(err["base_pos_err_m"])) if duration else None,
         "base_angle_err_rad": float(np.mean(err["base_angle_err_rad"])) if duration else None,
         "feet_err_m": float(np.mean(err["feet_err_m"])) if duration else None,
