@@ -3,7 +3,10 @@
 Success (the eval issue's definition):
 
 - MPC: every goal of the sequence reached at least once within the run (``goals_visited == goals_total``),
-  no fall, zero collision steps, zero foot contacts in step obstacles;
+  no fall, zero collision steps, zero foot contacts in step obstacles (a foot whose sphere touches the
+  floor at a point inside a hole, :func:`stages.execute.metrics.hole_contacts`; feet passing a hole's edge
+  in the air at lift-off or touchdown, within the 1 cm of the policy's contact label, are counted apart as
+  ``step_obstacle_near_contacts`` and do not fail a run);
 - open loop: the final base xy within the scenario's ``goals.reach_tolerance`` of the end goal
   (``final_goal_error_m``), the rest the same.
 
