@@ -56,7 +56,7 @@ class FakeStage:
                    "goals_total": len(scene.goals), "goals_visited": visited, "time_all_goals_s": 0.5 if visited else None,
                    "final_goal_error_m": float(np.linalg.norm(xy[-1] - goal)), "fell": seed % 4 == 2,
                    "collisions": int(seed % 4 == 1), "collision_steps": int(collisions.sum()), "step_obstacle_contacts": 0,
-                   "base_pos_err_m": 0.02, "plan_seconds": [0.1 * (seed + 1), 0.2], "mean_plan_seconds": 0.1,
+                   "step_obstacle_near_contacts": seed % 2, "base_pos_err_m": 0.02, "plan_seconds": [0.1 * (seed + 1), 0.2], "mean_plan_seconds": 0.1,
                    "wall_seconds": 2.0, "realtime_factor": 0.29}
         log = {"base_pos": base, "feet_pos": feet, "contact": np.ones((T, 4)), "collisions": collisions}
         return SimpleNamespace(log=log, metrics=metrics, scene=scene, replans=[])
@@ -70,6 +70,15 @@ def fake(monkeypatch):
         return stage
 
     return install
+
+
+def _bench(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def _eval(run_cli, out, *args):
@@ -95,6 +104,12 @@ def test_eval_writes_artifact_summary_and_grid(run_cli, fake, tmp_path):
     assert "| 4 | 1 (25 %) |" in md and "collision 2 steps" in md and md.count("\n| ") >= 6
     assert Path(res["plot"]).stat().st_size > 20_000
     assert len(list((tmp_path / "scenes").glob("two_goal_mpc-seed*.yaml"))) == 4
+    assert "| 0 (1) |" in md and res["near_hole_contact_rate"] == 0.5  # near hole steps: in brackets, not failures
+    table = _bench("eval_table")
+    assert table.seeds_text([3, 0, 1, 2, 7, 9, 10]) == "0-3,7,9-10"
+    row = table.row(out)
+    assert row.startswith("| 2 Goal MPC | mpc |") and "| 0-3 | 1/4 (25 %) |" in row and row.endswith("| touching |")
+    assert "0.2 s / 0.2 s" in row  # MPC rows: the replans' times (every run's first plan left out)
     assert not runs_dir(out).exists()  # finished: the runs live in the artifact
     code, _, err = _eval(run_cli, out, "--seeds", "0-3")
     assert code == 2 and "--force" in err and err.strip().count("\n") == 0
