@@ -113,6 +113,9 @@ def test_failures_and_summary():
     assert A.failures(_m(goals_visited=0), "open_loop", 0.15) == []  # open loop: only the end counts
     assert A.failures(_m(final_goal_error_m=0.2), "open_loop", 0.15) == ["end 0.20 m from the goal"]
     assert A.failures(_m(final_goal_error_m=None), "open_loop", 0.15) == ["end: no goal"]
+    # where the plan itself ended, when the record has it: short by the plan or by the tracking
+    assert A.failures(_m(final_goal_error_m=0.3, reference_goal_error_m=0.25), "open_loop", 0.15) == [
+        "end 0.30 m from the goal (plan 0.25 m)"]
     ms = [_m(), _m(goals_visited=1, time_all_goals_s=None, plan_seconds=[3.0, 4.0, 5.0]),
           _m(fell=True, collision_steps=2, wall_seconds=20.0, realtime_factor=1.0), _m(step_obstacle_contacts=4)]
     recs = [{"seed": s, "metrics": m, "failures": A.failures(m, "mpc", 0.15)} for s, m in zip((3, 0, 2, 1), ms, strict=True)]

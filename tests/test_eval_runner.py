@@ -53,6 +53,7 @@ def test_smallest_real_eval_on_ray_and_on_a_local_worker_agree(run_cli, tmp_path
     assert abs(m["duration_s"] - 1.0) < 0.03 and m["goals_total"] == 2 and not m["fell"] and a["failures"]
     assert a["key"] == b["key"] and a["base_xy"] == b["base_xy"] and len(a["base_xy"]) >= 10
     assert m["final_goal_error_m"] == pytest.approx(b["metrics"]["final_goal_error_m"], abs=1e-6)
+    assert 0 < m["reference_goal_error_m"] < 3  # where the reference ended (1 s: far from the goal too)
 
 
 @pytest.mark.full  # ~3 min on 2 cores (a Ray instance and four worker processes)

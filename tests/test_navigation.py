@@ -10,7 +10,13 @@ import pytest
 
 from stages.errors import UsageError
 from stages.plan import rewards as R
-from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, GoalField, field_distance, path_distance, uses_geodesic
+from stages.plan.navigation import (
+    DEFAULT_GOAL_DISTANCE,
+    GoalField,
+    field_distance,
+    path_distance,
+    uses_geodesic,
+)
 from stages.plan.planner import build_task
 from stages.plan.scenario import load_scenario, parse_scenario
 from stages.plan.stage import resolve_config

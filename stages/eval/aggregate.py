@@ -50,7 +50,9 @@ def failures(m: Mapping[str, Any], mode: str, reach_tolerance: float) -> list[st
     else:
         err = m.get("final_goal_error_m")
         if err is None or not err <= reach_tolerance:
-            why.append("end: no goal" if err is None else f"end {err:.2f} m from the goal")
+            plan = m.get("reference_goal_error_m")
+            why.append("end: no goal" if err is None else f"end {err:.2f} m from the goal"
+                       + ("" if plan is None else f" (plan {plan:.2f} m)"))
     if m["fell"]:
         why.append("fell")
     if m["collision_steps"] > 0:
@@ -103,6 +105,7 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
         "fall_rate": _rate([bool(m["fell"]) for m in ms]),
         "time_to_complete_s": _stats([m.get("time_all_goals_s") for m in ms]),
         "final_goal_error_m": _stats([m.get("final_goal_error_m") for m in ms]),
+        "reference_goal_error_m": _stats([m.get("reference_goal_error_m") for m in ms]),
         "plans": int(plans.size),
         "plan_seconds_p50": float(np.percentile(plans, 50)) if plans.size else None,
         "plan_seconds_p95": float(np.percentile(plans, 95)) if plans.size else None,

@@ -187,6 +187,8 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
     visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals), log.get("goal_reached"))
     end = end_goal if end_goal is not None else (scene.goals[-1] if scene.goals else None)
     final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
+    # where the reference (open loop: the plan) ended: a run short of the goal by its plan, or by tracking
+    ref_err = float(np.linalg.norm(log["ref_base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
     return {
         "scenario": scenario_name,
         "mode": mode,
@@ -196,6 +198,7 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "goals_visited": visited,
         "time_all_goals_s": t_all,
         "final_goal_error_m": final_err,
+        "reference_goal_error_m": ref_err,
         "fell": metrics.fell(log["base_pos"], log["base_quat"]) if len(log["time"]) else False,
         "collisions": metrics.contact_events(log["collisions"]),
         "collision_steps": int(np.sum(np.asarray(log["collisions"]) > 0)),
