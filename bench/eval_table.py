@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from stages.eval.store import read_evaluation  # noqa: E402
 
 HEADER = ("| scenario | mode | VAE | delay | seeds | success | 95 % interval | goals visited (of) | collision runs | "
-          "hole-contact runs | falls | plan p50 / p95 | RTF | hole count |")
+          "hole-contact runs | falls | plan p50 / p95 | RTF | hole count | --set |")
 #: MPC rows give the replans' times (each run's first, full plan left out), open-loop rows the one plan's;
 #: RTF is simulated over wall time of the runs (open loop: the execution only, after its plan)
 
@@ -64,7 +64,7 @@ def row(path: str | Path) -> str:
             f"{_s(agg['mean_goals_visited'])} ({_s(agg['goals_total'])}) | {_pct(agg['collision_rate'])} | "
             f"{_pct(agg['hole_contact_rate'])} | {_pct(agg['fall_rate'])} | "
             f"{_s(agg[key + '_p50'], '{:.3g} s')} / {_s(agg[key + '_p95'], '{:.3g} s')} | "
-            f"{_s(agg.get('realtime_factor_total'), '{:.2f}')} | {count} |")
+            f"{_s(agg.get('realtime_factor_total'), '{:.2f}')} | {count} | {' '.join(st.get('sets') or []) or '-'} |")
 
 
 def main(argv: list[str] | None = None) -> int:
