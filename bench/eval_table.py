@@ -17,20 +17,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from stages.eval.report import _f, _pct  # noqa: E402  (the eval summary's number formats)
 from stages.eval.store import read_evaluation  # noqa: E402
 
 HEADER = ("| scenario | mode | VAE | delay | seeds | success | 95 % interval | goals visited (of) | collision runs | "
           "hole-contact runs | falls | plan p50 / p95 | RTF | hole count | --set |")
 #: MPC rows give the replans' times (each run's first, full plan left out), open-loop rows the one plan's;
 #: RTF is simulated over wall time of the runs (open loop: the execution only, after its plan)
-
-
-def _pct(v: float | None) -> str:
-    return "-" if v is None else f"{100 * v:.0f} %"
-
-
-def _s(v: float | None, fmt: str = "{:.3g}") -> str:
-    return "-" if v is None else fmt.format(v)
 
 
 def seeds_text(seeds: list[int]) -> str:
@@ -56,15 +49,15 @@ def row(path: str | Path) -> str:
     scenario = recs[0]["metrics"].get("scenario", "?") if recs else "?"
     vae = Path(st.get("vae") or "default").stem
     delay = st.get("delay", "-") if mode == "mpc" else "-"
-    # which hole count the records carry: touching (with the near count beside it) or the older label count
     key = "replan_seconds" if mode == "mpc" and agg.get("replan_seconds_p50") is not None else "plan_seconds"
+    # which hole count the records carry: touching (with the near count beside it) or the older label count
     count = "touching" if all("step_obstacle_near_contacts" in r["metrics"] for r in recs) else "label"
     return (f"| {scenario} | {mode} | {vae} | {delay} | {seeds_text([r['seed'] for r in recs])} | "
             f"{agg['successes']}/{agg['runs']} ({_pct(agg['success_rate'])}) | {_pct(lo)} - {_pct(hi)} | "
-            f"{_s(agg['mean_goals_visited'])} ({_s(agg['goals_total'])}) | {_pct(agg['collision_rate'])} | "
+            f"{_f(agg['mean_goals_visited'])} ({_f(agg['goals_total'])}) | {_pct(agg['collision_rate'])} | "
             f"{_pct(agg['hole_contact_rate'])} | {_pct(agg['fall_rate'])} | "
-            f"{_s(agg[key + '_p50'], '{:.3g} s')} / {_s(agg[key + '_p95'], '{:.3g} s')} | "
-            f"{_s(agg.get('realtime_factor_total'), '{:.2f}')} | {count} | {' '.join(st.get('sets') or []) or '-'} |")
+            f"{_f(agg[key + '_p50'], '{:.3g} s')} / {_f(agg[key + '_p95'], '{:.3g} s')} | "
+            f"{_f(agg.get('realtime_factor_total'), '{:.2f}')} | {count} | {' '.join(st.get('sets') or []) or '-'} |")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,13 +48,14 @@ def collisions_by_body(scene, qpos: np.ndarray) -> dict[str, int]:
 def step_contacts(scene, feet: np.ndarray, contact: np.ndarray, ref_feet: np.ndarray) -> dict:
     """Feet touching the floor in a hole (the run metric), split by whether the reference foot was in it
     too; ``near``: feet over a hole within 1 cm of the floor (the contact label ``contact``)."""
-    from stages.execute.metrics import hole_contacts, in_step_obstacle
+    from stages.execute.metrics import in_step_obstacle, touching
 
     if not scene.step_obstacles:
         return {"total": 0}
-    hit = hole_contacts(scene, feet)
+    inside = in_step_obstacle(scene, feet)
+    hit = inside & touching(feet)
     ref_in = in_step_obstacle(scene, ref_feet)
-    return {"total": int(hit.sum()), "near": int((in_step_obstacle(scene, feet) & contact.astype(bool)).sum()),
+    return {"total": int(hit.sum()), "near": int((inside & contact.astype(bool)).sum()),
             "from_plan": int((hit & ref_in).sum()), "from_tracking": int((hit & ~ref_in).sum()),
             "by_foot": {f: int(n) for f, n in zip(FEET, hit.sum(0), strict=True)}}
 

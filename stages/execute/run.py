@@ -186,9 +186,10 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
     contact_match = float(np.mean((log["contact"] > 0.5) == (log["ref_contact"] > 0.5))) if len(log["time"]) else 0.0
     visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals), log.get("goal_reached"))
     end = end_goal if end_goal is not None else (scene.goals[-1] if scene.goals else None)
-    final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
+    has_end = end is not None and len(log["time"]) > 0
+    final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if has_end else None
     # where the reference (open loop: the plan) ended: a run short of the goal by its plan, or by tracking
-    ref_err = float(np.linalg.norm(log["ref_base_pos"][-1, :2] - np.asarray(end))) if end is not None and len(log["time"]) else None
+    ref_err = float(np.linalg.norm(log["ref_base_pos"][-1, :2] - np.asarray(end))) if has_end else None
     return {
         "scenario": scenario_name,
         "mode": mode,
