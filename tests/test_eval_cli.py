@@ -56,7 +56,7 @@ class FakeStage:
                    "goals_total": len(scene.goals), "goals_visited": visited, "time_all_goals_s": 0.5 if visited else None,
                    "final_goal_error_m": float(np.linalg.norm(xy[-1] - goal)), "fell": seed % 4 == 2,
                    "collisions": int(seed % 4 == 1), "collision_steps": int(collisions.sum()), "step_obstacle_contacts": 0,
-                   "step_obstacle_near_contacts": seed % 2, "base_pos_err_m": 0.02, "plan_seconds": [0.1 * (seed + 1), 0.2], "mean_plan_seconds": 0.1,
+                   "step_obstacle_near_contacts": seed % 2, "reference_hole_steps": int(seed == 0), "base_pos_err_m": 0.02, "plan_seconds": [0.1 * (seed + 1), 0.2], "mean_plan_seconds": 0.1,
                    "wall_seconds": 2.0, "realtime_factor": 0.29}
         log = {"base_pos": base, "feet_pos": feet, "contact": np.ones((T, 4)), "collisions": collisions}
         return SimpleNamespace(log=log, metrics=metrics, scene=scene, replans=[])
@@ -105,6 +105,7 @@ def test_eval_writes_artifact_summary_and_grid(run_cli, fake, tmp_path):
     assert Path(res["plot"]).stat().st_size > 20_000
     assert len(list((tmp_path / "scenes").glob("two_goal_mpc-seed*.yaml"))) == 4
     assert "| 0 (1) |" in md and res["near_hole_contact_rate"] == 0.5  # near hole steps: in brackets, not failures
+    assert res["reference_hole_rate"] == 0.25 and "had a stance in a hole: 25 %" in md
     table = _bench("eval_table")
     assert table.seeds_text([3, 0, 1, 2, 7, 9, 10]) == "0-3,7,9-10"
     row = table.row(out)

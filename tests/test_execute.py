@@ -82,6 +82,31 @@ def test_hole_contacts_count_feet_touching_the_floor_only():
     assert M.step_obstacle_contacts(scene, feet, label) == 3
 
 
+def test_compute_metrics_splits_plan_and_tracking_hole_steps():
+    """reference_hole_steps counts the reference's stances inside a hole, step_obstacle_contacts the real
+    feet touching the floor there: a plan that keeps out of the hole with a foot that lands in it counts
+    for the second only; a planned stance in the hole that the foot follows counts for both."""
+    from stages.execute.run import compute_metrics
+
+    scene = SceneSpec(goals=((1.0, 0.0),), step_obstacles=(Circle(0.5, 0.0, 0.05),))
+    T = 4
+    feet = np.zeros((T, 4, 3))
+    feet[:, :, 0], feet[:, :, 2] = 2.0, 0.002  # every foot standing, far from the hole
+    ref_feet = feet.copy()
+    feet[1, 0, :2] = (0.52, 0.0)  # the real FL foot lands in the hole once
+    log = {"time": np.arange(T) * C.CONTROL_DT, "base_pos": np.tile([0.9, 0.0, 0.3], (T, 1)),
+           "base_quat": np.tile([1.0, 0, 0, 0], (T, 1)), "feet_pos": feet, "ref_base_pos": np.tile([0.95, 0.0, 0.3], (T, 1)),
+           "ref_base_rpy": np.zeros((T, 3)), "ref_feet_pos": ref_feet, "contact": np.ones((T, 4)), "ref_contact": np.ones((T, 4)),
+           "goal_index": np.zeros(T, int), "collisions": np.zeros(T)}
+    m = compute_metrics(log, [], scene, "open_loop", 1.0, 1, "test")
+    assert (m["step_obstacle_contacts"], m["reference_hole_steps"]) == (1, 0)
+    assert m["final_goal_error_m"] == pytest.approx(0.1) and m["reference_goal_error_m"] == pytest.approx(0.05)
+    ref_feet[2:, 1, :2] = feet[2:, 1, :2] = (0.5, 0.01)  # FR planned into the hole and followed
+    log["ref_contact"][3, 1] = 0.0  # the plan lifts it at the last step; the foot still stands
+    m = compute_metrics(log, [], scene, "open_loop", 1.0, 1, "test")
+    assert (m["step_obstacle_contacts"], m["reference_hole_steps"]) == (3, 1)
+
+
 def test_execute_cli_errors(run_cli, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nobstacles:\n  circles: [{center: [0, 0]}]\n")

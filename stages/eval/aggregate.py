@@ -58,7 +58,8 @@ def failures(m: Mapping[str, Any], mode: str, reach_tolerance: float) -> list[st
     if m["collision_steps"] > 0:
         why.append(f"collision {m['collision_steps']} steps")
     if m["step_obstacle_contacts"] > 0:
-        why.append(f"holes {m['step_obstacle_contacts']} foot-steps")
+        ref = m.get("reference_hole_steps")
+        why.append(f"holes {m['step_obstacle_contacts']} foot-steps" + ("" if ref is None else f" (reference {ref})"))
     return why
 
 
@@ -102,6 +103,8 @@ def summarise(records: Sequence[Mapping[str, Any]], mode: str) -> dict[str, Any]
         # feet within 1 cm of the floor over a hole (the policy's contact label; absent in older records)
         "near_hole_contact_rate": _rate([m["step_obstacle_near_contacts"] > 0 for m in ms
                                          if m.get("step_obstacle_near_contacts") is not None]),
+        # runs whose followed reference itself put a stance in a hole (absent in older records)
+        "reference_hole_rate": _rate([m["reference_hole_steps"] > 0 for m in ms if m.get("reference_hole_steps") is not None]),
         "fall_rate": _rate([bool(m["fell"]) for m in ms]),
         "time_to_complete_s": _stats([m.get("time_all_goals_s") for m in ms]),
         "final_goal_error_m": _stats([m.get("final_goal_error_m") for m in ms]),

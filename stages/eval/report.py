@@ -56,7 +56,9 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
             f"p95 {_f(agg['replan_seconds_p95'], '{:.3g} s')}" + _delays(agg) + "."]
           if agg.get("replan_seconds_p50") is not None else []),
         *(["", "Hole contact: a foot touching the floor inside a hole. Runs with a foot within 1 cm of the floor "
-            f"over a hole (the policy's contact label; in brackets below): {_pct(agg['near_hole_contact_rate'])}."]
+            f"over a hole (the policy's contact label; in brackets below): {_pct(agg['near_hole_contact_rate'])}."
+            + ("" if agg.get("reference_hole_rate") is None else " Runs whose reference (the plan the policy followed, "
+               f"after the foothold moves) had a stance in a hole: {_pct(agg['reference_hole_rate'])}.")]
           if agg.get("near_hole_contact_rate") is not None else []),
         "",
         "## Runs", "",

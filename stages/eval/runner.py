@@ -48,7 +48,7 @@ from stages.plan.scenario import parse_scenario
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
 METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "time_all_goals_s",
                "final_goal_error_m", "reference_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "step_obstacle_near_contacts",
-               "base_pos_err_m", "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
+               "reference_hole_steps", "base_pos_err_m", "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
                "mean_delay_steps", "p95_delay_steps", "max_delay_steps", "missed_replans")
 PATH_EVERY = 5  # control steps between stored base path points (0.1 s)
 MAX_MARKS = 200  # collision / hole-contact points stored per run

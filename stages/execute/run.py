@@ -207,6 +207,9 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         # (the foot within 1 cm of the floor), the definition before 2026-12-17 late
         "step_obstacle_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], metrics.touching(log["feet_pos"])),
         "step_obstacle_near_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], log["contact"] > 0.5),
+        # the reference's own: a followed planned stance inside a hole (after the foothold moves) -- the
+        # plan's fault, not the tracking's
+        "reference_hole_steps": metrics.step_obstacle_contacts(scene, log["ref_feet_pos"], log["ref_contact"] > 0.5),
         "base_pos_err_m": float(np.mean(err["base_pos_err_m"])) if duration else None,
         "base_angle_err_rad": float(np.mean(err["base_angle_err_rad"])) if duration else None,
         "feet_err_m": float(np.mean(err["feet_err_m"])) if duration else None,
