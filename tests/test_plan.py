@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from stages.plan import stage
-from stages.plan.planner import Planner, build_task
-from stages.plan.rewards import total_reward
+from stages.plan.planner import Planner, build_task, select_feasible
+from stages.plan.rewards import total_reward, violations
 from stages.plan.scenario import load_scenario
 from stages.plan.start import make_start
 from stages.plan.testing import untrained_model, write_untrained_vae
@@ -41,11 +41,18 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     res, _ = planner.plan(start, task, jax.random.PRNGKey(0))
     assert planner.num_compilations == 1
 
-    # the returned best sample is the best final sample and its reward is what the rewards say
-    d = planner.decode(res.best_z, jax.tree.map(np.float32, start))
-    value, _ = total_reward(d, start, jax.tree.map(np.float32, task), planner.spec.reward)
+    # the returned plan is the component the selection rule (default: feasible) picks from the final
+    # samples' exact violations and rewards, and its reward is what the rewards say
+    s32, t32 = jax.tree.map(np.float32, start), jax.tree.map(np.float32, task)
+    d = planner.decode(res.best_z, s32)
+    value, terms = total_reward(d, start, t32, planner.spec.reward)
     assert float(value) == pytest.approx(float(res.best_reward), rel=1e-4)
-    assert float(res.best_reward) == pytest.approx(float(np.max(res.component_reward)), rel=1e-6)
+    assert float(sum(terms.values())) == pytest.approx(float(sum(res.best_terms.values())), rel=1e-4)
+    comp_v = [violations(planner.decode(z, s32), t32) for z in res.component_z]
+    steps = np.array([int(v["obstacle_violation_steps"]) + int(v["step_obstacle_violation_steps"]) for v in comp_v])
+    k = int(select_feasible(np.asarray(res.component_reward), steps, planner.spec.select_band))
+    assert planner.spec.select == "feasible" and float(res.best_reward) == pytest.approx(float(res.component_reward[k]), rel=1e-6)
+    assert int(res.violations["obstacle_violation_steps"]) + int(res.violations["step_obstacle_violation_steps"]) == steps[k]
     np.testing.assert_allclose(res.best_abs.base_pos, d.abs.base_pos, atol=1e-5)
     assert res.best_rel.shape == (T, 22) and res.component_abs.base_pos.shape == (3, T, 3)
     assert res.trace["elbo"].shape == (12,) and res.trace["log_weights"].shape == (12, 3)
@@ -163,6 +170,19 @@ def test_mpc_reference_alignment():
     np.testing.assert_array_equal(delay_mask(T, 0), [1, 0, 0, 0, 0, 0])
     np.testing.assert_array_equal(delay_mask(T, 2, valid), [1, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(delay_mask(T, 9, valid), [1, 1, 1, 1, 1, 0])
+
+
+def test_select_feasible_prefers_fewer_violations_within_the_band():
+    """Feasibility first among the plans within band x |best| of the best reward, then the reward; a plan
+    that gives the task up (far below the band) does not win for having no violation; band 0 (or no
+    difference in violations) is the highest reward, Algorithm 2's rule."""
+    reward = np.array([-12000.0, -11612.0, -11049.0, -10468.0, -10601.0], np.float32)
+    steps = np.array([48, 60, 0, 46, 35])
+    assert int(select_feasible(reward, steps, 0.25)) == 2
+    assert int(select_feasible(reward, steps, 0.0)) == 3
+    assert int(select_feasible(reward, np.ones(5, int), 0.25)) == 3
+    assert int(select_feasible(reward, np.array([48, 60, 3, 46, 3]), 0.25)) == 4  # a tie in violations: the reward
+    assert int(select_feasible(np.array([-30000.0, -10000.0]), np.array([0, 5]), 0.25)) == 1  # outside the band
 
 
 def test_polish_climbs_to_the_optimum_and_never_gets_worse():

@@ -42,6 +42,8 @@ Execute keys::
                            # current reference followed over the expected delay, anchored on the measured pose)
       rise_gain: 5.0       # MPC plans pay for climbing the path distance on their way (sets the plan's
                            # goal_distance.rise_gain; stages/plan/navigation.py); 0: the end point only
+      select: reward       # which final component an MPC plan takes (sets the plan's select.rule; open-loop
+                           # plans take the plan config's, feasible); feasible is not measured in MPC yet
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
@@ -108,6 +110,7 @@ def default_config() -> dict[str, Any]:
             "blend_steps": 0,
             "predict_start": True,
             "rise_gain": 5.0,
+            "select": "reward",
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
     }
@@ -141,6 +144,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(m["fallback_iterations"], int) and m["fallback_iterations"] >= 0,
             f"mpc.fallback_iterations must be an integer >= 0 (0: as mpc.iterations), got {m['fallback_iterations']!r}")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
+    require(m["select"] in ("reward", "feasible"), f"mpc.select must be reward or feasible, got {m['select']!r}")
     require(isinstance(m["rise_gain"], (int, float)) and not isinstance(m["rise_gain"], bool) and m["rise_gain"] >= 0,
             f"mpc.rise_gain must be a number >= 0 (0: off), got {m['rise_gain']!r}")
     require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
@@ -184,7 +188,7 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     if cfg["mode"] == "mpc":
         plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
                      "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"]},
-                     "goal_distance": {"rise_gain": cfg["mpc"]["rise_gain"]}}
+                     "goal_distance": {"rise_gain": cfg["mpc"]["rise_gain"]}, "select": {"rule": cfg["mpc"]["select"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
         pcfg = merge(pcfg, part)

@@ -68,6 +68,23 @@ class PlannerSpec:
     polish_steps: int = 0  # > 0: Adam steps on log p~ from each component's best final sample (ours)
     polish_lr: float = 0.1
     polish_components: int = 0  # polish only the best this many components (0: all K)
+    # which component's best sample is the plan (ours; "reward": Algorithm 2 line 9, the highest reward):
+    # "feasible" takes, among the components within ``select_band`` x |best reward| of the best, the one
+    # with the fewest exact violation steps (obstacles + feet down in holes), then the highest reward
+    select: str = "reward"
+    select_band: float = 0.25
+
+
+def select_feasible(reward: Any, violation_steps: Any, band: float) -> Any:
+    """Index of the plan among candidates [K]: of those whose reward is within ``band`` x |best| of the
+    best, the fewest violation steps, then the highest reward (feasibility first, as in constrained
+    evolutionary search; the band keeps a plan that gives the task up from winning for having no
+    violation)."""
+    best = jnp.max(reward)
+    near = reward >= best - band * jnp.abs(best)
+    v = jnp.where(near, violation_steps, jnp.iinfo(jnp.int32).max)
+    fewest = near & (v == jnp.min(v))
+    return jnp.argmax(jnp.where(fewest, reward, -jnp.inf))
 
 
 class WarmStart(NamedTuple):
@@ -173,6 +190,13 @@ class Planner:
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
+        if sp.select == "feasible":
+            comp_v = jax.vmap(lambda r, a: violations(Decoded(rel=r, abs=a, latents=None, aux={}), task))(
+                rels[:K], pick(abss, jnp.arange(K)))
+            chosen = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
+                                     sp.select_band)
+            best_terms = jax.lax.cond(chosen == best_k, lambda: best_terms, lambda: ld(comp_z[chosen])[1])
+            best_k = chosen
         best_abs = pick(abss, best_k)
         best_dec = Decoded(rel=rels[best_k], abs=best_abs, latents=None, aux={})
         return PlanResult(comp_z[best_k], comp_reward[best_k], best_terms, rels[best_k], best_abs,

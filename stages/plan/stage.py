@@ -92,6 +92,9 @@ def default_config() -> dict[str, Any]:
         },
         # local refinement of the final samples (ours; stages.plan.planner.polish): Adam steps, 0 = off
         "polish": {"steps": 0, "lr": 0.1, "components": 0},
+        # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
+        # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|
+        "select": {"rule": "feasible", "band": 0.25},
         # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
         # them share one compiled planner
         "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
@@ -140,6 +143,9 @@ def check_config(cfg: dict[str, Any]) -> None:
         require(len(e) == len(w) and len(e) > 0 and all(int(v) == v and v > 0 and int(v) % 2 == 0 for v in e),
                 f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
         require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
+    se = cfg["select"]
+    require(se["rule"] in ("reward", "feasible"), f"select.rule must be reward or feasible, got {se['rule']!r}")
+    require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
     po = cfg["polish"]
     require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
             and isinstance(po["components"], int) and po["components"] >= 0,
@@ -199,6 +205,8 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         polish_steps=int(cfg["polish"]["steps"]),
         polish_lr=float(cfg["polish"]["lr"]),
         polish_components=int(cfg["polish"]["components"]),
+        select=str(cfg["select"]["rule"]),
+        select_band=float(cfg["select"]["band"]),
     )
 
 
