@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stages.plan import rewards as R
-from stages.plan.obstacles import EDGE_GAIN, edge_potential, inside, make_obstacles, potential, rect_potential, smoothstep
+from stages.plan.obstacles import inside, make_obstacles, rect_potential, smoothstep
 from stages.plan.planner import build_task
 from stages.plan.scenario import parse_scenario
 from stages.robot.representation import AbsTrajectory, abs_to_rel
@@ -167,30 +167,6 @@ def test_crosswalk_hole_corners():
     assert thesis < 0.2 and sharp > 0.5
     for expos, weights in (((2, 4), (1, 1)), ((2, 4, 6), (1, 1, 3))):
         assert float(rect_potential(strip, holes, 0.15, expos, weights)) == pytest.approx(0.0, abs=1e-6)
-
-
-def test_edge_potential_covers_corners_like_edges():
-    """The edge potential (tolerances.step_obs_edge_margin): 1 inside and on every point of a hole's edge,
-    corners included, 0 from the margin outside, for any rotation; potential() adds EDGE_GAIN x it to
-    Eq. 39's per rectangle (whose slope inside stays), and without a margin is Eq. 39 alone."""
-    m = 0.05
-    hole = make_obstacles(rects=[((0.0, 0.0), (1.0, 0.2), 0.0)])
-    pts = jnp.array([[0.5, 0.1], [0.5, 0.0], [0.0, 0.1], [0.5 + m, 0.0], [0.0, 0.1 + m], [0.5 + m, 0.1 + m], [0.0, 0.0]])
-    f = np.asarray(edge_potential(pts, hole, m))[:, 0]
-    np.testing.assert_allclose(f, [1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0], atol=1e-4)
-    assert 0.0 < float(edge_potential(jnp.array([0.0, 0.1 + m / 2]), hole, m)[0]) < 1.0
-    rot = make_obstacles(rects=[((1.0, 1.0), (1.0, 0.2), np.pi / 2)])  # the corner (0.5, 0.1) -> (0.9, 1.5)
-    assert float(edge_potential(jnp.array([0.9, 1.5]), rot, m)[0]) == pytest.approx(1.0, abs=1e-4)
-    assert float(edge_potential(jnp.array([0.9 - m, 1.5]), rot, m)[0]) == pytest.approx(0.0, abs=1e-4)
-    assert float(edge_potential(pts[0], hole, 0.0)[0]) == 0.0
-    corner, centre = pts[0], pts[6]
-    thesis = {p: float(potential(q, hole, 0.1, 0.15, (2, 4), (1, 1))) for p, q in (("corner", corner), ("centre", centre))}
-    assert thesis["corner"] < 0.05 and thesis["centre"] == pytest.approx(1.0)
-    assert float(potential(corner, hole, 0.1, 0.15, (2, 4), (1, 1), edge_margin=0.0)) == pytest.approx(thesis["corner"], abs=1e-6)
-    with_edge = {p: float(potential(q, hole, 0.1, 0.15, (2, 4), (1, 1), edge_margin=m)) for p, q in (("corner", corner), ("centre", centre))}
-    assert with_edge["corner"] == pytest.approx(thesis["corner"] + EDGE_GAIN, abs=1e-4)
-    assert with_edge["centre"] == pytest.approx(1.0 + EDGE_GAIN, abs=1e-4)
-    assert float(potential(jnp.array([2.0, 2.0]), hole, 0.1, 0.15, (2, 4), (1, 1), edge_margin=m)) == 0.0
 
 
 def test_feet_and_additional_points():

@@ -81,10 +81,8 @@ def _local(p: Any, obs: Obstacles) -> Any:
     return jnp.stack([c * d[..., 0] + s * d[..., 1], c * d[..., 1] - s * d[..., 0]], -1)
 
 
-def rect_potential(p: Any, obs: Obstacles, tol: Any, expos: Sequence[int], weights: Sequence[float],
-                   per_rect: bool = False) -> Any:
-    """Eq. 39 summed over rectangles (multi-ellipsoid with stretch): p [..., 2] -> [...] ([..., R] with
-    ``per_rect``).
+def rect_potential(p: Any, obs: Obstacles, tol: Any, expos: Sequence[int], weights: Sequence[float]) -> Any:
+    """Eq. 39 summed over rectangles (multi-ellipsoid with stretch): p [..., 2] -> [...].
 
     expos are even integers (static); weights are normalised to sum 1.
     """
@@ -98,37 +96,13 @@ def rect_potential(p: Any, obs: Obstacles, tol: Any, expos: Sequence[int], weigh
         if int(e) != e or int(e) % 2:
             raise ValueError(f"ellipsoid exponents must be even integers, got {e}")
         ells = ells + (w / wsum) * jnp.sum(a2 ** (int(e) // 2), -1)
-    f = smoothstep(1.0 - ells) * obs.rect_mask
-    return f if per_rect else jnp.sum(f, -1)
-
-
-def edge_potential(p: Any, obs: Obstacles, margin: Any) -> Any:
-    """Per rectangle, a potential of the distance to its exact edges (ours): p [..., 2] -> [..., R].
-
-    smoothstep(1 - d / margin) with d the distance outside the rectangle: 1 inside and on the edge, 0
-    from ``margin`` outside -- the same along an edge and at a corner, where the multi-ellipsoid of Eq. 39
-    is close to 0 (a 1 m x 0.2 m hole with the 0.15 m tolerance: 0.02 at its corner; a 0.15 m
-    checkerboard cell with 0.05: 0 at its corners). All zero when margin is 0.
-    """
-    q = jnp.abs(_local(p, obs)) - 0.5 * obs.rect_size
-    d = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, -1) + 1e-12) - 1e-6
-    m = jnp.maximum(margin, 1e-6)
-    return jnp.where(margin > 0, smoothstep(1.0 - d / m), 0.0) * obs.rect_mask
-
-
-#: how much the edge potential adds to Eq. 39's (which is 1 at a rectangle's centre)
-EDGE_GAIN = 0.5
+    return jnp.sum(smoothstep(1.0 - ells) * obs.rect_mask, -1)
 
 
 def potential(p: Any, obs: Obstacles, circle_tol: Any, rect_tol: Any, expos: Sequence[int],
-              weights: Sequence[float], edge_margin: Any = None) -> Any:
-    """Sum of all obstacle potentials at p [..., 2] -> [...]. With ``edge_margin`` (step obstacles, ours)
-    each rectangle adds ``EDGE_GAIN`` x :func:`edge_potential`: Eq. 39's slope inside stays, and a foot
-    on an edge or a corner costs at least EDGE_GAIN."""
-    rects = rect_potential(p, obs, rect_tol, expos, weights)
-    if edge_margin is not None:
-        rects = rects + EDGE_GAIN * jnp.sum(edge_potential(p, obs, edge_margin), -1)
-    return circle_potential(p, obs, circle_tol) + rects
+              weights: Sequence[float]) -> Any:
+    """Sum of all obstacle potentials at p [..., 2] -> [...]."""
+    return circle_potential(p, obs, circle_tol) + rect_potential(p, obs, rect_tol, expos, weights)
 
 
 def inside(p: Any, obs: Obstacles, margin: float = 0.0) -> Any:

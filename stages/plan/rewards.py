@@ -70,9 +70,6 @@ DEFAULT_TOLERANCES: dict[str, float] = {
     "obs_rect_tol": 0.25,
     "step_obs_circle_tol": 0.1,
     "step_obs_rect_tol": 0.15,
-    # ours: > 0 adds 0.5 x a potential of the exact distance outside a hole (1 on its edge and inside, 0 at
-    # this margin), so corners count as much as edges (stages.plan.obstacles.edge_potential); 0: Eq. 39 only
-    "step_obs_edge_margin": 0.0,  # m
     "foot_radius": FOOT_RADIUS,  # m
 }
 
@@ -324,8 +321,7 @@ def r_obs_avoid_additional(d, start, task, static):
 def r_step_obs_avoid_feet(d, start, task, static):
     """Eq. 42: step-obstacle potential at the feet, counted only in contact."""
     f = potential(d.abs.feet_pos[..., :2], task.step_obstacles, task.tol["step_obs_circle_tol"],
-                  task.tol["step_obs_rect_tol"], static.step_obs_rect_ells_expos, static.step_obs_rect_ells_weights,
-                  edge_margin=task.tol["step_obs_edge_margin"])
+                  task.tol["step_obs_rect_tol"], static.step_obs_rect_ells_expos, static.step_obs_rect_ells_weights)
     return -jnp.mean(jnp.sum(d.abs.contact * f, -1))
 
 
