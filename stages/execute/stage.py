@@ -43,7 +43,7 @@ Execute keys::
       rise_gain: 5.0       # MPC plans pay for climbing the path distance on their way (sets the plan's
                            # goal_distance.rise_gain; stages/plan/navigation.py); 0: the end point only
       select: reward       # which final component an MPC plan takes (sets the plan's select.rule; open-loop
-                           # plans take the plan config's, feasible); feasible is not measured in MPC yet
+                           # plans take the plan config's, feasible); feasible measured no better in MPC
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
