@@ -66,6 +66,7 @@ from stages.execute.planning import MpcPlanner, cached_planner
 from stages.execute.realtime import RealtimeDriver
 from stages.execute.run import ExecuteOutput, run_open_loop
 from stages.plan import stage as plan_stage
+from stages.plan.planner import SELECT_RULES
 from stages.plan.scenario import Scenario
 from stages.plan.start import make_start, parse_start
 from stages.robot.constants import CONTROL_DT
@@ -144,7 +145,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(m["fallback_iterations"], int) and m["fallback_iterations"] >= 0,
             f"mpc.fallback_iterations must be an integer >= 0 (0: as mpc.iterations), got {m['fallback_iterations']!r}")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
-    require(m["select"] in ("reward", "feasible"), f"mpc.select must be reward or feasible, got {m['select']!r}")
+    require(m["select"] in SELECT_RULES, f"mpc.select must be one of {', '.join(SELECT_RULES)}, got {m['select']!r}")
     require(isinstance(m["rise_gain"], (int, float)) and not isinstance(m["rise_gain"], bool) and m["rise_gain"] >= 0,
             f"mpc.rise_gain must be a number >= 0 (0: off), got {m['rise_gain']!r}")
     require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,

@@ -71,8 +71,12 @@ class PlannerSpec:
     # which component's best sample is the plan (ours; "reward": Algorithm 2 line 9, the highest reward):
     # "feasible" takes, among the components within ``select_band`` x |best reward| of the best, the one
     # with the fewest exact violation steps (obstacles + feet down in holes), then the highest reward
-    select: str = "reward"
+    select: str = "reward"  # one of SELECT_RULES
     select_band: float = 0.25
+
+
+#: plan selection rules (PlannerSpec.select; plan config select.rule, execute mpc.select)
+SELECT_RULES = ("reward", "feasible")
 
 
 def select_feasible(reward: Any, violation_steps: Any, band: float) -> Any:
@@ -182,25 +186,23 @@ class Planner:
             top = jnp.argsort(-comp_reward)[:m]
             z_top, r_top = polish(lambda z: ld(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
-            best_k = jnp.argmax(comp_reward)
-            best_terms = ld(comp_z[best_k])[1]
-        else:
-            best_k = jnp.argmax(comp_reward)
-            best_terms = jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
+        violations_of = lambda rel, ab: violations(Decoded(rel=rel, abs=ab, latents=None, aux={}), task)
         if sp.select == "feasible":
-            comp_v = jax.vmap(lambda r, a: violations(Decoded(rel=r, abs=a, latents=None, aux={}), task))(
-                rels[:K], pick(abss, jnp.arange(K)))
-            chosen = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
+            comp_v = jax.vmap(violations_of)(rels[:K], pick(abss, jnp.arange(K)))
+            best_k = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
                                      sp.select_band)
-            best_terms = jax.lax.cond(chosen == best_k, lambda: best_terms, lambda: ld(comp_z[chosen])[1])
-            best_k = chosen
-        best_abs = pick(abss, best_k)
-        best_dec = Decoded(rel=rels[best_k], abs=best_abs, latents=None, aux={})
-        return PlanResult(comp_z[best_k], comp_reward[best_k], best_terms, rels[best_k], best_abs,
-                          violations(best_dec, task), comp_z, comp_reward, pick(abss, jnp.arange(K)),
+            best_v = pick(comp_v, best_k)
+        else:
+            best_k = jnp.argmax(comp_reward)
+            best_v = violations_of(rels[best_k], pick(abss, best_k))
+        # polished samples have no terms from the run; unpolished ones are the run's own final samples
+        best_terms = (ld(comp_z[best_k])[1] if sp.polish_steps > 0
+                      else jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms))
+        return PlanResult(comp_z[best_k], comp_reward[best_k], best_terms, rels[best_k], pick(abss, best_k),
+                          best_v, comp_z, comp_reward, pick(abss, jnp.arange(K)),
                           pick(abss, jnp.arange(K, K + sp.plot_samples)), gmm, trace)
 
     # -- calling ------------------------------------------------------------------------------

@@ -36,7 +36,7 @@ from stages.config import merge, require, resolve
 from stages.errors import ArtifactError, UsageError
 from stages.plan import gmmvi
 from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, METRICS
-from stages.plan.planner import Planner, PlannerSpec, PlanResult, build_task
+from stages.plan.planner import SELECT_RULES, Planner, PlannerSpec, PlanResult, build_task
 from stages.plan.rewards import (
     COMMON_TERMS,
     DEFAULT_BASE_POINTS,
@@ -144,7 +144,7 @@ def check_config(cfg: dict[str, Any]) -> None:
                 f"collision.{pre}_rect_ells_expos must be positive even integers, as many as the weights")
         require(all(v >= 0 for v in w) and sum(w) > 0, f"collision.{pre}_rect_ells_weights must be >= 0, not all 0")
     se = cfg["select"]
-    require(se["rule"] in ("reward", "feasible"), f"select.rule must be reward or feasible, got {se['rule']!r}")
+    require(se["rule"] in SELECT_RULES, f"select.rule must be one of {', '.join(SELECT_RULES)}, got {se['rule']!r}")
     require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
     po = cfg["polish"]
     require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
