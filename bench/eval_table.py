@@ -6,7 +6,9 @@ its 95 % Wilson interval, mean goals, collision / hole-contact / fall rates, pla
 The last column says which hole count a row's records carry: "touching" (a foot touching the floor in a
 hole, the success criterion since 2026-12-17 late) or "label" (records written before it: the policy's
 contact label, a foot within 1 cm of the floor; such a row's success can only be lower than with the
-current count).
+current count). The hole-contact column gives, in brackets, the runs whose followed reference itself had a
+stance in a hole (`reference_hole_rate`: plan-caused; the rest are tracking-caused), "-" for artifacts
+written before that count.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from stages.eval.report import _f, _pct  # noqa: E402  (the eval summary's numbe
 from stages.eval.store import read_evaluation  # noqa: E402
 
 HEADER = ("| scenario | mode | VAE | delay | seeds | success | 95 % interval | goals visited (of) | collision runs | "
-          "hole-contact runs | falls | plan p50 / p95 | RTF | hole count | --set |")
+          "hole-contact runs (reference) | falls | plan p50 / p95 | RTF | hole count | --set |")
 #: MPC rows give the replans' times (each run's first, full plan left out), open-loop rows the one plan's;
 #: RTF is simulated over wall time of the runs (open loop: the execution only, after its plan)
 
@@ -51,11 +53,12 @@ def row(path: str | Path) -> str:
     delay = st.get("delay", "-") if mode == "mpc" else "-"
     key = "replan_seconds" if mode == "mpc" and agg.get("replan_seconds_p50") is not None else "plan_seconds"
     # which hole count the records carry: touching (with the near count beside it) or the older label count
+    ref = agg.get("reference_hole_rate")
     count = "touching" if all("step_obstacle_near_contacts" in r["metrics"] for r in recs) else "label"
     return (f"| {scenario} | {mode} | {vae} | {delay} | {seeds_text([r['seed'] for r in recs])} | "
             f"{agg['successes']}/{agg['runs']} ({_pct(agg['success_rate'])}) | {_pct(lo)} - {_pct(hi)} | "
             f"{_f(agg['mean_goals_visited'])} ({_f(agg['goals_total'])}) | {_pct(agg['collision_rate'])} | "
-            f"{_pct(agg['hole_contact_rate'])} | {_pct(agg['fall_rate'])} | "
+            f"{_pct(agg['hole_contact_rate'])} ({_pct(ref)}) | {_pct(agg['fall_rate'])} | "
             f"{_f(agg[key + '_p50'], '{:.3g} s')} / {_f(agg[key + '_p95'], '{:.3g} s')} | "
             f"{_f(agg.get('realtime_factor_total'), '{:.2f}')} | {count} | {' '.join(st.get('sets') or []) or '-'} |")
 

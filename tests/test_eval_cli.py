@@ -110,6 +110,7 @@ def test_eval_writes_artifact_summary_and_grid(run_cli, fake, tmp_path):
     assert table.seeds_text([3, 0, 1, 2, 7, 9, 10]) == "0-3,7,9-10"
     row = table.row(out)
     assert row.startswith("| 2 Goal MPC | mpc |") and "| 0-3 | 1/4 (25 %) |" in row and row.endswith("| touching | - |")
+    assert "| 0 % (25 %) |" in row  # hole-contact runs, the reference's own in brackets
     assert "0.2 s / 0.2 s" in row  # MPC rows: the replans' times (every run's first plan left out)
     assert not runs_dir(out).exists()  # finished: the runs live in the artifact
     code, _, err = _eval(run_cli, out, "--seeds", "0-3")

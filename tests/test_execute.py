@@ -175,6 +175,7 @@ def test_execute_plan_from_other_vae_fails(run_cli, tmp_path, mpc_run):
     assert code == 0, err
     res = json.loads(out)
     assert res["mode"] == "open_loop" and abs(res["duration_s"] - 1.0) < 0.03
+    assert res["foothold_moves"] == 0  # counted in open loop too (no holes in this scene)
 
 
 def test_render_video(tmp_path, mpc_run):

@@ -334,4 +334,5 @@ def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTr
     log = sim.log.arrays()
     out = compute_metrics(log, replans, scene, "open_loop", wall, sim.goals_reached, scenario.name,
                           end_goal=scenario.active_end_goal)
+    out["foothold_moves"] = int(sim.foothold_moves)  # the one plan's stances moved off hole edges
     return ExecuteOutput(log, replans, out, scene, cfg, sim.model)
