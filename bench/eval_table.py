@@ -52,8 +52,8 @@ def row(path: str | Path) -> str:
     vae = Path(st.get("vae") or "default").stem
     delay = st.get("delay", "-") if mode == "mpc" else "-"
     key = "replan_seconds" if mode == "mpc" and agg.get("replan_seconds_p50") is not None else "plan_seconds"
+    ref = agg.get("reference_hole_rate")  # runs whose followed plan had a stance in a hole (None: older artifacts)
     # which hole count the records carry: touching (with the near count beside it) or the older label count
-    ref = agg.get("reference_hole_rate")
     count = "touching" if all("step_obstacle_near_contacts" in r["metrics"] for r in recs) else "label"
     return (f"| {scenario} | {mode} | {vae} | {delay} | {seeds_text([r['seed'] for r in recs])} | "
             f"{agg['successes']}/{agg['runs']} ({_pct(agg['success_rate'])}) | {_pct(lo)} - {_pct(hi)} | "
