@@ -136,3 +136,30 @@ def test_sampling_respects_ranges_and_constraints():
         assert min(np.linalg.norm(p[i] - p[j]) for i in range(3) for j in range(i)) >= 0.2
     mpc = S.sample_goals(S.load_scenario("two_goal_mpc"), rng)
     assert len(mpc.goal_sequence) == 2 and mpc.active_end_goal == mpc.goal_sequence[0]
+
+
+def test_sampled_goals_keep_clear_of_obstacles():
+    """Wall Gap's goal range reaches 0.1 m behind the walls, where the Go2 cannot stand in any heading:
+    such draws are redrawn (seed 4's goal was 0.12 m behind a wall); a draw that is clear at once is the
+    plain draw, so every other seed keeps its scene; a range with no clear goal is a one-line error."""
+    wg = S.load_scenario("wall_gap")
+
+    def plain(seed):  # the draw without the clearance rule
+        rng = np.random.default_rng(seed)
+        return S._draw_goals(S.sample_start(wg, rng), rng).goal_end
+
+    assert not S.goal_clearance_ok(wg, [plain(4)])  # (-1.32, -0.42): 0.12 m behind the lower wall
+    assert S.goal_clearance_ok(wg, [(-1.45, 0.0)]) and not S.goal_clearance_ok(wg, [(-1.35, 0.6)])
+    assert not S.goal_clearance_ok(wg, [(-0.9, 0.0)], 0.4)  # circles and rectangles alike, grown
+    circ = S.parse_scenario({"name": "c", "obstacles": {"circles": [{"center": [1.0, 0.0], "radius": 0.3}]}})
+    assert not S.goal_clearance_ok(circ, [(1.45, 0.0)]) and S.goal_clearance_ok(circ, [(1.55, 0.0)])
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        s = S.sample_goals(S.sample_start(wg, rng), rng)
+        assert S.goal_clearance_ok(wg, [s.goal_end])
+        if S.goal_clearance_ok(wg, [plain(seed)]):
+            assert s.goal_end == plain(seed)
+    blocked = S.parse_scenario({"name": "b", "goals": {"end": [0, 0], "sample": {"end": {"x": [-0.1, 0.1], "y": [-0.1, 0.1]}}},
+                                "obstacles": {"circles": [{"center": [0.0, 0.0], "radius": 0.5}]}})
+    with pytest.raises(UsageError, match="clear of the obstacles"):
+        S.sample_goals(blocked, np.random.default_rng(0))

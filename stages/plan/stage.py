@@ -91,10 +91,11 @@ def default_config() -> dict[str, Any]:
             "step_obs_rect_ells_weights": list(r.step_obs_rect_ells_weights),
         },
         # local refinement of each component's best final sample (ours; stages.plan.planner.polish): Adam
-        # steps on the log density, 0 = off (Algorithm 2 as written). 200 steps cost about 5 % of a
-        # 200-iteration plan and recover what the final samples lack of their basin's optimum
-        # (examples/scenarios/README.md: Wall Gap plans that ended short). MPC sets its own (mpc.polish_*)
-        "polish": {"steps": 200, "lr": 0.1, "components": 0},
+        # steps on the log density, 0 = off (Algorithm 2 as written). 800 steps cost about 18 % of a
+        # 200-iteration Wall Gap plan and recover what the final samples lack of their basin's optimum
+        # (examples/scenarios/README.md: Wall Gap plans that ended short; 200 steps left 0.15-0.22 m on
+        # the tuning seeds). MPC sets its own (mpc.polish_*)
+        "polish": {"steps": 800, "lr": 0.1, "components": 0},
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
         # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|
         "select": {"rule": "feasible", "band": 0.25},
