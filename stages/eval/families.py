@@ -343,8 +343,7 @@ def check(sc: Any, p: Mapping[str, Any], *, obstacles: bool = True, holes: bool 
     """Why a scene (a :class:`stages.plan.scenario.Scenario`) is not feasible under the family parameters
     ``p`` (corridor, step_width, hole_clearance, hole_gap, stance_clearance, blocking_min); [] if it is."""
     why = []
-    goals = list(sc.goal_sequence) or [g for g in (sc.goal_mid, sc.goal_end) if g is not None]
-    points = [sc.start_xy, *goals]
+    points = [sc.start_xy, *sc.goal_points]
     holes_t = G.tagged(sc.step_circles, sc.step_rectangles)
     obst_t = G.tagged(sc.circles, sc.rectangles)
     if holes and holes_t:

@@ -89,8 +89,7 @@ def _blocking(circles: tuple, rects: tuple, step_over: float, straddle: float) -
 def _legs(scenario: Any) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """(from, to) of every leg the robot walks: start -> mid -> end, or start -> the goal sequence (and back
     to its first goal, as MPC wraps around)."""
-    seq = list(scenario.goal_sequence) or [g for g in (scenario.goal_mid, scenario.goal_end) if g is not None]
-    pts = [tuple(map(float, scenario.start_xy)), *(tuple(map(float, g)) for g in seq)]
+    pts = [tuple(map(float, scenario.start_xy)), *(tuple(map(float, g)) for g in scenario.goal_points)]
     legs = list(zip(pts[:-1], pts[1:], strict=True))
     if len(scenario.goal_sequence) > 1:
         legs.append((pts[-1], pts[1]))

@@ -121,6 +121,11 @@ class Scenario:
                                    start_yaw=self.start_yaw if yaw is None else float(yaw))
 
     @property
+    def goal_points(self) -> list[tuple[float, float]]:
+        """The goals in walking order: the sequence, else mid then end (those that are set)."""
+        return list(self.goal_sequence) or [g for g in (self.goal_mid, self.goal_end) if g is not None]
+
+    @property
     def active_end_goal(self) -> tuple[float, float] | None:
         if self.goal_end is not None:
             return self.goal_end
@@ -394,27 +399,18 @@ def sample_start(sc: Scenario, rng: np.random.Generator) -> Scenario:
     return sc.with_start(xy, yaw)
 
 
-#: m a sampled goal keeps from every obstacle (the grown shape: rectangles by this on each side): the
-#: Go2 cannot stand nearer in any heading (base box and feet reach 0.16 m to the side), + 4 cm. Wall Gap
-#: goals 0.12-0.13 m behind a wall (seeds 4, 116) were unreachable without a collision.
+#: m a sampled goal keeps from every obstacle's edge: the Go2 cannot stand nearer in any heading (base
+#: box and feet reach 0.16 m to the side), + 4 cm. Wall Gap goals 0.12-0.13 m behind a wall (seeds 4,
+#: 116) were unreachable without a collision.
 GOAL_CLEARANCE = 0.2
 MAX_GOAL_DRAWS = 1000
 
 
 def goal_clearance_ok(sc: Scenario, points: Any, clearance: float = GOAL_CLEARANCE) -> bool:
-    """Whether every goal xy in ``points`` is at least ``clearance`` m outside every (normal) obstacle."""
-    for p in points:
-        p = np.asarray(p, float)
-        for c, r in sc.circles:
-            if np.linalg.norm(p - np.asarray(c, float)) < r + clearance:
-                return False
-        for c, size, yaw in sc.rectangles:
-            d = p - np.asarray(c, float)
-            co, si = math.cos(yaw), math.sin(yaw)
-            local = np.array([co * d[0] + si * d[1], co * d[1] - si * d[0]])
-            if np.all(np.abs(local) < 0.5 * np.asarray(size, float) + clearance):
-                return False
-    return True
+    """Whether every goal xy in ``points`` is at least ``clearance`` m from every (normal) obstacle."""
+    from stages.eval.geometry import shapes_distance  # numpy + scipy: only when sampling
+
+    return not len(points) or bool(np.all(shapes_distance(np.asarray(points, float), sc.circles, sc.rectangles) >= clearance))
 
 
 def sample_goals(sc: Scenario, rng: np.random.Generator) -> Scenario:
@@ -425,15 +421,14 @@ def sample_goals(sc: Scenario, rng: np.random.Generator) -> Scenario:
         return sc
     for _ in range(MAX_GOAL_DRAWS):
         out = _draw_goals(sc, rng)
-        pts = list(out.goal_sequence or ()) + [g for g in (out.goal_mid, out.goal_end) if g is not None]
-        if goal_clearance_ok(sc, pts):
+        if goal_clearance_ok(sc, out.goal_points):
             return out
     raise UsageError(f"scenario {sc.source}: no goals.sample draw in {MAX_GOAL_DRAWS} is {GOAL_CLEARANCE} m clear of "
                      "the obstacles; widen the goal ranges or move the obstacles")
 
 
 def _draw_goals(sc: Scenario, rng: np.random.Generator) -> Scenario:
-    gs = sc.goal_sample or {}
+    gs = sc.goal_sample
     if "two_goals" in gs:
         mid, end = _goal_chain(rng, sc.start_xy, 2, **gs["two_goals"])
         return sc.with_goals(end=end, mid=mid, end_yaw=sc.goal_end_yaw)
