@@ -110,7 +110,10 @@ def test_failures_and_summary():
     assert A.failures(_m(), "mpc", 0.15) == []
     assert A.failures(_m(goals_visited=1, fell=True, collision_steps=3, step_obstacle_contacts=7), "mpc", 0.15) == [
         "goals 1/2", "fell", "collision 3 steps", "holes 7 foot-steps"]
-    assert A.failures(_m(goals_visited=0), "open_loop", 0.15) == []  # open loop: only the end counts
+    # open loop: the goals before the end must be passed in order, the end is judged where the run ends
+    assert A.failures(_m(goals_visited=1), "open_loop", 0.15) == []
+    assert A.failures(_m(goals_visited=0), "open_loop", 0.15) == ["goals 0/1 before the end"]
+    assert A.failures(_m(goals_total=1, goals_visited=0), "open_loop", 0.15) == []
     assert A.failures(_m(final_goal_error_m=0.2), "open_loop", 0.15) == ["end 0.20 m from the goal"]
     assert A.failures(_m(final_goal_error_m=None), "open_loop", 0.15) == ["end: no goal"]
     # where the plan itself ended, when the record has it: short by the plan or by the tracking

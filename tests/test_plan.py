@@ -198,3 +198,27 @@ def test_polish_climbs_to_the_optimum_and_never_gets_worse():
     np.testing.assert_allclose(np.asarray(z[0]), np.asarray(c), atol=1e-2)
     assert float(v[1]) == 0.0 and np.all(np.asarray(v) >= np.asarray(v0))
     np.testing.assert_allclose(np.asarray(jax.vmap(value)(z)), np.asarray(v))  # the values are those of z
+
+
+def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
+    from types import SimpleNamespace
+
+    from stages.plan.rewards import REWARD_NAMES
+    from stages.plan.scenario import load_scenario
+    from stages.plan.stage import default_config, plan_metrics
+    from stages.robot.representation import AbsTrajectory
+
+    T = 10
+    base = np.zeros((T, 3))
+    base[:, 0] = np.linspace(0.1, 1.0, T)  # x = 0.5 at index T // 2 - 1 = 4, x = 0.7 at index 6
+    traj = AbsTrajectory(base, np.zeros((T, 3)), np.zeros((T, 4, 3)), np.ones((T, 4)))
+    res = SimpleNamespace(best_abs=traj, best_terms=dict.fromkeys(REWARD_NAMES, 0.0), best_reward=-1.0,
+                          violations={"obstacle_violation_steps": 0, "step_obstacle_violation_steps": 0},
+                          gmm=SimpleNamespace(log_weights=np.zeros(1)), component_reward=np.zeros(1))
+    sc = load_scenario("two_goal").with_goals(end=(1.0, 0.0), mid=(0.7, 0.1))
+    first = AbsTrajectory(base[:1], np.zeros((1, 3)), np.zeros((1, 4, 3)), np.ones((1, 4)))
+    start = SimpleNamespace(base_pos=base[0], base_rpy=np.zeros(3), feet_pos=np.zeros((4, 3)))
+    m = plan_metrics(res, sc, start, default_config(), first, 1.0, 0.5)
+    assert m["mid_goal_error_m"] == pytest.approx(np.hypot(0.2, 0.1))  # at half time: x = 0.5
+    assert m["mid_goal_pass_m"] == pytest.approx(0.1)  # passed at x = 0.7
+    assert m["goal_error_m"] == pytest.approx(0.0, abs=1e-12)

@@ -28,7 +28,10 @@ from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
 from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
 from stages.robot.rotations import wrap_angle
 
-#: Table A.12 (+ two the table does not list, our choice: goal_angle_end, match_old_ref_abs).
+#: Table A.12 (+ two the table does not list, our choice: goal_angle_end, match_old_ref_abs), except
+#: goal_pos_mid: 6e4 (Table A.12: 1e4; ours since 2026-12-18): the end goal is pulled by goal_pos_end
+#: plus goal_pos_end_steps (1e4 + 1e3 x 30.5 steps, about 4e4), the mid goal only by its one step, and at
+#: 1e4 the 6 s plans cut past it 0.1-0.3 m away (examples/scenarios/README.md).
 DEFAULT_WEIGHTS: dict[str, float] = {
     "z_in_range": 1.0e4,
     "indbias_contact": 9.0,
@@ -40,7 +43,7 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "spline_start_rel": 5.0e4,
     "spline_start_abs": 5.0e5,
     "goal_pos_end": 1.0e4,
-    "goal_pos_mid": 1.0e4,
+    "goal_pos_mid": 6.0e4,
     "goal_pos_end_steps": 1.0e3,
     "goal_angle_end": 1.0e4,
     "obs_avoid_feet": 1.0e4,

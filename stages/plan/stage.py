@@ -242,6 +242,7 @@ def plan_metrics(res: PlanResult, sc: Scenario, start: StartState, cfg: dict, fi
     xy = np.asarray(res.best_abs.base_pos)[:, :2]
     goal_err = None if end is None else float(np.linalg.norm(xy[-1] - np.asarray(end)))
     mid_err = None if sc.goal_mid is None else float(np.linalg.norm(xy[max(T // 2 - 1, 0)] - np.asarray(sc.goal_mid)))
+    mid_pass = None if sc.goal_mid is None else float(np.min(np.linalg.norm(xy - np.asarray(sc.goal_mid), axis=-1)))
     yaw_err = None if sc.goal_end_yaw is None else float(abs(wrap_angle(float(np.asarray(res.best_abs.base_rpy)[-1, 2]) - sc.goal_end_yaw)))
     terms = {k: float(v) for k, v in res.best_terms.items()}
     return {
@@ -256,6 +257,7 @@ def plan_metrics(res: PlanResult, sc: Scenario, start: StartState, cfg: dict, fi
         "common_reward": float(sum(terms[k] for k in COMMON_TERMS)),
         "goal_error_m": goal_err,
         "mid_goal_error_m": mid_err,
+        "mid_goal_pass_m": mid_pass,  # the closest approach (open-loop success needs it within reach_tolerance)
         "end_yaw_error_rad": yaw_err,
         "obstacle_violation_steps": int(res.violations["obstacle_violation_steps"]),
         "step_obstacle_violation_steps": int(res.violations["step_obstacle_violation_steps"]),
