@@ -111,9 +111,10 @@ def test_failures_and_summary():
     assert A.failures(_m(goals_visited=1, fell=True, collision_steps=3, step_obstacle_contacts=7), "mpc", 0.15) == [
         "goals 1/2", "fell", "collision 3 steps", "holes 7 foot-steps"]
     # open loop: the goals before the end must be passed in order, the end is judged where the run ends
-    assert A.failures(_m(goals_visited=1), "open_loop", 0.15) == []
-    assert A.failures(_m(goals_visited=0), "open_loop", 0.15) == ["goals 0/1 before the end"]
-    assert A.failures(_m(goals_total=1, goals_visited=0), "open_loop", 0.15) == []
+    assert A.failures(_m(goals_visited=1, goals_before_end=1), "open_loop", 0.15) == []
+    assert A.failures(_m(goals_visited=0, goals_before_end=1), "open_loop", 0.15) == ["goals 0/1 before the end"]
+    assert A.failures(_m(goals_total=6, goals_visited=0, goals_before_end=0), "open_loop", 0.15) == []  # a sequence
+    assert A.failures(_m(goals_visited=0), "open_loop", 0.15) == []  # a record without the count
     assert A.failures(_m(final_goal_error_m=0.2), "open_loop", 0.15) == ["end 0.20 m from the goal"]
     assert A.failures(_m(final_goal_error_m=None), "open_loop", 0.15) == ["end: no goal"]
     # where the plan itself ended, when the record has it: short by the plan or by the tracking
@@ -143,3 +144,11 @@ def test_failures_and_summary():
         r["metrics"].update(mean_delay_steps=mean, max_delay_steps=mx, missed_replans=missed)
     agg = A.summarise(recs, "mpc")
     assert agg["mean_delay_steps"] == 37.0 and agg["max_delay_steps"] == 55 and agg["missed_replans"] == 0.75
+
+
+def test_open_loop_goals_before_the_end():
+    from stages.execute.run import open_loop_goals_before_end
+
+    assert open_loop_goals_before_end(S.load_scenario("two_goal")) == 1  # mid, then end
+    assert open_loop_goals_before_end(S.load_scenario("wall_gap")) == 0
+    assert open_loop_goals_before_end(S.load_scenario("slalom")) == 0  # a sequence: one plan goes to its first goal

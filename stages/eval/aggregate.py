@@ -7,10 +7,10 @@ Success (the eval issue's definition):
   floor at a point inside a hole, :func:`stages.execute.metrics.hole_contacts`; feet passing a hole's edge
   in the air at lift-off or touchdown, within the 1 cm of the policy's contact label, are counted apart as
   ``step_obstacle_near_contacts`` and do not fail a run);
-- open loop: every goal before the end (the 2 Goal's mid goal) passed within the scenario's
-  ``goals.reach_tolerance`` in order (``goals_visited >= goals_total - 1``; before 2026-12-18 only the end
-  counted) and the final base xy within that tolerance of the end goal (``final_goal_error_m``), the rest
-  the same.
+- open loop: every goal the plan passes before its end (the 2 Goal's mid goal) passed within the
+  scenario's ``goals.reach_tolerance`` in order (``goals_visited >= goals_before_end``; before 2026-12-18
+  only the end counted) and the final base xy within that tolerance of the end goal
+  (``final_goal_error_m``), the rest the same.
 
 The aggregate reports the success rate with a 95 % Wilson score interval (Wilson 1927: for k successes
 of n, centre (p + z^2 / 2n) / (1 + z^2 / n), half width z sqrt(p (1 - p) / n + z^2 / 4n^2) / (1 + z^2 / n),
@@ -50,8 +50,9 @@ def failures(m: Mapping[str, Any], mode: str, reach_tolerance: float) -> list[st
         if m["goals_visited"] < m["goals_total"] or m["goals_total"] == 0:
             why.append(f"goals {m['goals_visited']}/{m['goals_total']}")
     else:
-        if m["goals_visited"] < m["goals_total"] - 1:  # a goal before the end not passed (the end: below)
-            why.append(f"goals {m['goals_visited']}/{m['goals_total'] - 1} before the end")
+        before = m.get("goals_before_end") or 0  # the mid goal (records before 2026-12-18: not kept)
+        if m["goals_visited"] < before:  # a goal before the end not passed (the end: below)
+            why.append(f"goals {m['goals_visited']}/{before} before the end")
         err = m.get("final_goal_error_m")
         if err is None or not err <= reach_tolerance:
             plan = m.get("reference_goal_error_m")

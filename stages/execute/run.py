@@ -176,9 +176,10 @@ def goal_visits(goal_index: np.ndarray, time: np.ndarray, num_goals: int,
 
 
 def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: SceneSpec, mode: str, wall_s: float,
-                    goals_reached: int, scenario_name: str, end_goal: Any = None) -> dict[str, Any]:
+                    goals_reached: int, scenario_name: str, end_goal: Any = None, goals_before_end: int = 0) -> dict[str, Any]:
     """The run's metrics. ``end_goal``: the goal the final base position is measured to
-    (``final_goal_error_m``; default the scene's last goal)."""
+    (``final_goal_error_m``; default the scene's last goal); ``goals_before_end``: how many of the scene's
+    first goals the plan was asked to pass on its way there (open loop: 1 with a mid goal, else 0)."""
     err = metrics.tracking_errors(log["base_pos"], log["base_quat"], log["feet_pos"], log["ref_base_pos"], log["ref_base_rpy"],
                             log["ref_feet_pos"])
     duration = float(max(len(log["time"]) - 1, 0) * constants.CONTROL_DT)
@@ -197,6 +198,7 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "goals_reached": int(goals_reached),
         "goals_total": len(scene.goals),
         "goals_visited": visited,
+        "goals_before_end": int(goals_before_end),
         "time_all_goals_s": t_all,
         "final_goal_error_m": final_err,
         "reference_goal_error_m": ref_err,
@@ -311,6 +313,12 @@ class Sim:
         return info
 
 
+def open_loop_goals_before_end(scenario: Any) -> int:
+    """Goals an open-loop plan passes before its end goal: the mid goal (1) when the scene's goals are
+    [mid, end]; 0 otherwise (a goal sequence: one plan goes to its first goal only)."""
+    return int(scenario.goal_mid is not None and scenario.goal_end is not None and not scenario.goal_sequence)
+
+
 def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTrajectory, cfg: dict[str, Any], *,
                   joint_pos0: np.ndarray | None = None, plan_seconds: float = 0.0, progress: Any = None) -> ExecuteOutput:
     """Track one plan (``plan_abs``: T planned steps after ``start``) to its end."""
@@ -333,6 +341,6 @@ def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTr
     wall = time.perf_counter() - t0
     log = sim.log.arrays()
     out = compute_metrics(log, replans, scene, "open_loop", wall, sim.goals_reached, scenario.name,
-                          end_goal=scenario.active_end_goal)
+                          end_goal=scenario.active_end_goal, goals_before_end=open_loop_goals_before_end(scenario))
     out["foothold_moves"] = int(sim.foothold_moves)  # the one plan's stances moved off hole edges
     return ExecuteOutput(log, replans, out, scene, cfg, sim.model)
