@@ -147,8 +147,6 @@ def test_failures_and_summary():
 
 
 def test_open_loop_goals_before_the_end():
-    from stages.execute.run import open_loop_goals_before_end
-
-    assert open_loop_goals_before_end(S.load_scenario("two_goal")) == 1  # mid, then end
-    assert open_loop_goals_before_end(S.load_scenario("wall_gap")) == 0
-    assert open_loop_goals_before_end(S.load_scenario("slalom")) == 0  # a sequence: one plan goes to its first goal
+    assert S.load_scenario("two_goal").goals_before_end == 1  # mid, then end
+    assert S.load_scenario("wall_gap").goals_before_end == 0
+    assert S.load_scenario("slalom").goals_before_end == 0  # a sequence: one plan goes to its first goal

@@ -313,12 +313,6 @@ class Sim:
         return info
 
 
-def open_loop_goals_before_end(scenario: Any) -> int:
-    """Goals an open-loop plan passes before its end goal: the mid goal (1) when the scene's goals are
-    [mid, end]; 0 otherwise (a goal sequence: one plan goes to its first goal only)."""
-    return int(scenario.goal_mid is not None and scenario.goal_end is not None and not scenario.goal_sequence)
-
-
 def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTrajectory, cfg: dict[str, Any], *,
                   joint_pos0: np.ndarray | None = None, plan_seconds: float = 0.0, progress: Any = None) -> ExecuteOutput:
     """Track one plan (``plan_abs``: T planned steps after ``start``) to its end."""
@@ -341,6 +335,6 @@ def run_open_loop(policy: Any, scenario: Any, start: StartState, plan_abs: AbsTr
     wall = time.perf_counter() - t0
     log = sim.log.arrays()
     out = compute_metrics(log, replans, scene, "open_loop", wall, sim.goals_reached, scenario.name,
-                          end_goal=scenario.active_end_goal, goals_before_end=open_loop_goals_before_end(scenario))
+                          end_goal=scenario.active_end_goal, goals_before_end=scenario.goals_before_end)
     out["foothold_moves"] = int(sim.foothold_moves)  # the one plan's stances moved off hole edges
     return ExecuteOutput(log, replans, out, scene, cfg, sim.model)

@@ -126,6 +126,13 @@ class Scenario:
         return list(self.goal_sequence) or [g for g in (self.goal_mid, self.goal_end) if g is not None]
 
     @property
+    def goals_before_end(self) -> int:
+        """How many of :attr:`goal_points` one plan to :attr:`active_end_goal` passes first: 1 for a mid
+        goal; 0 for a goal sequence (one plan goes to its first goal) or a single goal."""
+        end = self.active_end_goal
+        return self.goal_points.index(end) if end is not None else 0
+
+    @property
     def active_end_goal(self) -> tuple[float, float] | None:
         if self.goal_end is not None:
             return self.goal_end

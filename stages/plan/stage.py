@@ -241,8 +241,9 @@ def plan_metrics(res: PlanResult, sc: Scenario, start: StartState, cfg: dict, fi
     T = np.asarray(res.best_abs.base_pos).shape[0]
     xy = np.asarray(res.best_abs.base_pos)[:, :2]
     goal_err = None if end is None else float(np.linalg.norm(xy[-1] - np.asarray(end)))
-    mid_err = None if sc.goal_mid is None else float(np.linalg.norm(xy[max(T // 2 - 1, 0)] - np.asarray(sc.goal_mid)))
-    mid_pass = None if sc.goal_mid is None else float(np.min(np.linalg.norm(xy - np.asarray(sc.goal_mid), axis=-1)))
+    mid_d = None if sc.goal_mid is None else np.linalg.norm(xy - np.asarray(sc.goal_mid), axis=-1)  # [T]
+    mid_err = None if mid_d is None else float(mid_d[max(T // 2 - 1, 0)])
+    mid_pass = None if mid_d is None else float(mid_d.min())
     yaw_err = None if sc.goal_end_yaw is None else float(abs(wrap_angle(float(np.asarray(res.best_abs.base_rpy)[-1, 2]) - sc.goal_end_yaw)))
     terms = {k: float(v) for k, v in res.best_terms.items()}
     return {
