@@ -310,6 +310,12 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
     for bad in ("mpc.context_clip=-1", "mpc.context_clip=nan"):
         with pytest.raises(UsageError, match="mpc.context_clip"):
             stage.resolve_config(sc, mode="mpc", sets=[bad])
+    # the policy's xy error gain (1: as in training)
+    assert stage.resolve_config(sc, mode="open_loop")["execute"]["tracking"]["xy_err_gain"] == 1.0
+    assert stage.resolve_config(sc, mode="mpc", sets=["tracking.xy_err_gain=2.5"])["execute"]["tracking"]["xy_err_gain"] == 2.5
+    for bad in ("tracking.xy_err_gain=0", "tracking.xy_err_gain=-1", "tracking.xy_err_gain=nan", "tracking.xy_err_gain=inf"):
+        with pytest.raises(UsageError, match="tracking.xy_err_gain"):
+            stage.resolve_config(sc, mode="open_loop", sets=[bad])
 
 
 def test_a_one_goal_sequence_counts_as_visited_when_reached():

@@ -132,9 +132,10 @@ def test_numpy_policy_matches_the_jax_policy():
     np.testing.assert_allclose(pol.act(obs), np.asarray(pol.jax_act(obs)), atol=1e-5)
 
 
-def test_fast_single_state_observer_matches_the_generic_observation():
+@pytest.mark.parametrize("xy_err_gain", [1.0, 2.5])
+def test_fast_single_state_observer_matches_the_generic_observation(xy_err_gain):
     """stages.policy.fast_obs.Observer (the runner's hot path) gives observe()'s values on random states,
-    turned references and lookahead windows past the reference's end."""
+    turned references and lookahead windows past the reference's end (also with a raised xy error gain)."""
     from stages.policy.fast_obs import Observer
     from stages.policy.runner import observe
     from stages.robot.rotations import rpy_to_quat
@@ -147,7 +148,7 @@ def test_fast_single_state_observer_matches_the_generic_observation():
     q[:, 7:] += rng.normal(0, 0.2, (T, 12))
     ref = reference.from_arrays(q[:, :3], q[:, 3:7], feet_world_from_qpos(q), (rng.uniform(size=(T, 4)) > 0.5) * 1.0,
                                 joint_pos=q[:, 7:], joint_vel=np.zeros((T, 12)))
-    kw = dict(dt=0.02, contact_height=0.02, lookahead=3, xy_err_clip=0.2)
+    kw = dict(dt=0.02, contact_height=0.02, lookahead=3, xy_err_clip=0.2, xy_err_gain=xy_err_gain)
     fast = Observer(**kw)
     for t in (0, 5, 27, 29, 31):
         qp = np.asarray(q[min(t, T - 1)], np.float32) + rng.normal(0, 0.05, 19).astype(np.float32)
@@ -166,3 +167,29 @@ def test_fast_single_state_observer_matches_the_generic_observation():
         for k in err_g:
             assert err_f[k] == pytest.approx(float(err_g[k]), abs=2e-5), k
         np.testing.assert_allclose(fast.last_rotation, robot_g.rotation, atol=1e-6)
+
+
+def test_xy_error_gain_scales_the_observed_base_error_before_the_clip():
+    """The xy position error part of the observation (lookahead L: 2L values after 3L + L + L + 3L) is
+    the yaw-frame error times the gain, clipped to xy_err_clip; nothing else changes."""
+    from stages.policy.runner import observe
+
+    T = 20
+    q = np.tile(C.STANDING_QPOS, (T, 1))
+    q[:, 0] += np.linspace(0, 0.2, T)
+    ref = reference.from_arrays(q[:, :3], q[:, 3:7], feet_world_from_qpos(q), np.ones((T, 4)),
+                                joint_pos=q[:, 7:], joint_vel=np.zeros((T, 12)))
+    qp = np.asarray(q[5], np.float32).copy()
+    qp[1] -= 0.03  # 3 cm to the right of the reference: error +y in the yaw frame
+    args = (qp, np.zeros(18, np.float32), np.zeros(12, np.float32), feet_world_from_qpos(qp).astype(np.float32),
+            np.zeros(3, np.float32), np.zeros(12, np.float32))
+    kw = dict(dt=0.02, contact_height=0.02, lookahead=3, xy_err_clip=0.2)
+    L, start = 3, 30 + 3 * 3 + 3 + 3 + 3 * 3
+    xy = lambda obs: obs[start:start + 2 * L].reshape(L, 2)  # noqa: E731
+    o1, o3, o9 = (observe(ref, 5, *args, **kw, xy_err_gain=g)[0] for g in (1.0, 3.0, 9.0))
+    np.testing.assert_allclose(xy(o1)[:, 1], 0.03, atol=1e-5)
+    np.testing.assert_allclose(xy(o3), 3.0 * xy(o1), atol=1e-5)
+    assert np.all(np.linalg.norm(xy(o9), axis=-1) <= 0.2 + 1e-6)  # 9 x >= 0.27 m: clipped
+    rest = np.ones(o1.shape, bool)
+    rest[start:start + 2 * L] = False
+    np.testing.assert_array_equal(o1[rest], o3[rest])

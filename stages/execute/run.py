@@ -262,7 +262,8 @@ class Sim:
     def __init__(self, policy: Any, scene: SceneSpec, cfg: dict[str, Any], reach_tolerance: float):
         self.scene = scene
         self.model, self.obstacle_ids = build_model(scene)
-        self.runner = Runner(policy, mj_model=self.model, pushes=bool(cfg["pushes"]), seed=int(cfg["seed"]))
+        self.runner = Runner(policy, mj_model=self.model, pushes=bool(cfg["pushes"]), seed=int(cfg["seed"]),
+                             xy_err_gain=float(cfg.get("tracking", {}).get("xy_err_gain", 1.0)))
         self.log = Log()
         self.goal_index = 0
         self.goals_reached = 0

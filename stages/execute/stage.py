@@ -47,11 +47,16 @@ Execute keys::
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
+    tracking:
+      xy_err_gain: 1.0     # the base xy position error the policy observes is scaled by this (1: as in training);
+                           # 3 halves the feet's touchdown error on open-loop plans, success not measurably higher
+                           # (bench/results/cpu-eval-xy-gain.md)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -75,6 +80,8 @@ from stages.shipped import policy_path as resolve_policy
 from stages.vae.api import StartState
 
 MODES = ("open_loop", "mpc")
+#: tracking.xy_err_gain default (see the module docstring): as in training
+XY_ERR_GAIN = 1.0
 DELAY_MODES = ("fixed", "auto", "realtime")
 #: the --vae of MPC runs when neither the config nor the scenario names one
 MPC_VAE = "autoregressive-nocontact"
@@ -114,6 +121,7 @@ def default_config() -> dict[str, Any]:
             "select": "reward",
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
+        "tracking": {"xy_err_gain": XY_ERR_GAIN},
     }
 
 
@@ -134,6 +142,9 @@ def check_config(cfg: dict[str, Any]) -> None:
     fh = cfg["footholds"]
     require(fh["clearance"] >= 0 and fh["max_shift"] >= 0,
             f"footholds.clearance and footholds.max_shift must be >= 0 m, got {fh['clearance']} and {fh['max_shift']}")
+    g = cfg["tracking"]["xy_err_gain"]
+    require(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g) and g > 0,
+            f"tracking.xy_err_gain must be a finite number > 0 (1: as in training), got {g!r}")
     parse_start(cfg["start"])
     m = cfg["mpc"]
     require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")

@@ -80,11 +80,13 @@ class Observer:
     :func:`stages.policy.runner.observe` for one state. The rotation of the state is kept as
     ``last_rotation`` (the runner reuses it)."""
 
-    def __init__(self, *, dt: float, contact_height: float, lookahead: int, xy_err_clip: float):
+    def __init__(self, *, dt: float, contact_height: float, lookahead: int, xy_err_clip: float,
+                 xy_err_gain: float = 1.0):
         self.dt = float(dt)
         self.contact_z = float(constants.FOOT_RADIUS + contact_height)
         self.lookahead = int(lookahead)
         self.xy_err_clip = float(xy_err_clip)
+        self.xy_err_gain = float(xy_err_gain)
         self._ref_id: int | None = None
         self.last_rotation = np.eye(3)
 
@@ -134,7 +136,8 @@ class Observer:
         yaw = math.atan2(R[1, 0], R[0, 0])
         c, s = math.cos(yaw), math.sin(yaw)
         dx, dy = win_pos[:, 0] - pos[0], win_pos[:, 1] - pos[1]
-        ex, ey = c * dx + s * dy, -s * dx + c * dy
+        g = self.xy_err_gain
+        ex, ey = g * (c * dx + s * dy), g * (-s * dx + c * dy)
         scale = np.minimum(1.0, self.xy_err_clip / np.maximum(np.sqrt(ex * ex + ey * ey), 1e-9))
         xy = np.stack([ex * scale, ey * scale], -1)
         obs = np.concatenate([qvel[3:6], q - _DEFAULT_Q, qvel[6:18], -R[2], angvel_w, z_w, z_w - pos[2],

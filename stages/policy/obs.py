@@ -119,14 +119,16 @@ def yaw_frame_xy(R: Any, v_xy: Any) -> Any:
     return xp.stack([c * v_xy[..., 0] + s * v_xy[..., 1], -s * v_xy[..., 0] + c * v_xy[..., 1]], -1)
 
 
-def reference_command(robot: RobotState, win: Reference, xy_err_clip: float) -> Any:
-    """The reference command part of the policy observation for a window [L, ...] of reference steps."""
+def reference_command(robot: RobotState, win: Reference, xy_err_clip: float, xy_err_gain: float = 1.0) -> Any:
+    """The reference command part of the policy observation for a window [L, ...] of reference steps.
+    ``xy_err_gain`` scales the xy position error before the clip (1 in training; the execute key
+    ``tracking.xy_err_gain`` raises it to make the policy correct base drift harder)."""
     xp = xp_of(robot.base_pos, win.base_pos)
     L = win.base_pos.shape[0]
     R = robot.rotation
     z_err = win.base_pos[:, 2] - robot.base_pos[2]
     rot_err = rotation_error_vector(xp.broadcast_to(robot.base_quat, (L, 4)), win.base_quat)
-    xy = yaw_frame_xy(R, win.base_pos[:, :2] - robot.base_pos[:2])
+    xy = xy_err_gain * yaw_frame_xy(R, win.base_pos[:, :2] - robot.base_pos[:2])
     norm = xp.linalg.norm(xy, axis=-1, keepdims=True)
     xy = xy * xp.minimum(1.0, xy_err_clip / xp.maximum(norm, 1e-9))
     return xp.concatenate([
@@ -141,10 +143,10 @@ def reference_command(robot: RobotState, win: Reference, xy_err_clip: float) -> 
 
 
 def policy_obs(robot: RobotState, win: Reference, last_action: Any, joint_offset: Any, noise: Any,
-               xy_err_clip: float) -> Any:
+               xy_err_clip: float, xy_err_gain: float = 1.0) -> Any:
     """The policy observation ``state`` [120]; ``noise`` [30] is added to the proprioception."""
     xp = xp_of(robot.base_pos, last_action, noise)
-    return xp.concatenate([proprio(robot, joint_offset) + noise, reference_command(robot, win, xy_err_clip),
+    return xp.concatenate([proprio(robot, joint_offset) + noise, reference_command(robot, win, xy_err_clip, xy_err_gain),
                             last_action])
 
 

@@ -80,18 +80,21 @@ def step_at(ref: Reference, t: int) -> Reference:
 
 def observe(ref: Reference, t: int, qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, prev_feet: np.ndarray,
             prev_linvel_body: np.ndarray, last_action: np.ndarray, *, dt: float, contact_height: float, lookahead: int,
-            xy_err_clip: float) -> tuple:
+            xy_err_clip: float, xy_err_gain: float = 1.0) -> tuple:
     """(policy obs [D], RobotState, errors) from the MuJoCo state, in numpy; the maths of the MJX env."""
     robot = robot_state(qpos, qvel, torque, prev_feet, prev_linvel_body, dt=dt, contact_height=contact_height)
-    obs = policy_obs(robot, window(ref, t, lookahead), last_action, np.zeros(12), np.zeros(30), xy_err_clip)
+    obs = policy_obs(robot, window(ref, t, lookahead), last_action, np.zeros(12), np.zeros(30), xy_err_clip,
+                     xy_err_gain)
     return obs, robot, tracking_errors(robot, step_at(ref, t))
 
 
 class Runner:
     """See the module docstring. ``pushes``: apply the training pushes (Table A.7) from a numpy
-    Generator seeded with ``seed``."""
+    Generator seeded with ``seed``. ``xy_err_gain`` scales the base xy position error the policy
+    observes (1: as in training; see :func:`stages.policy.obs.reference_command`)."""
 
-    def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0):
+    def __init__(self, policy: Any, *, model: str = "scene", mj_model: Any = None, pushes: bool = False, seed: int = 0,
+                 xy_err_gain: float = 1.0):
         self.policy = policy
         self.cfg = policy.config["env"]
         self.model = mj_model if mj_model is not None else runner_model(model, self.cfg)
@@ -105,7 +108,8 @@ class Runner:
         self._pushes = pushes
         self._rng = np.random.default_rng(seed)
         obs_kw = dict(dt=self._dt, contact_height=float(self.cfg["contact_height"]),
-                      lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"]))
+                      lookahead=int(self.cfg["lookahead"]), xy_err_clip=float(self.cfg["xy_err_clip"]),
+                      xy_err_gain=float(xy_err_gain))
         # one state per call: the few-numpy-calls twin of observe() (tests/test_policy_runner.py compares them)
         self._observe = Observer(**obs_kw)
         self._mj = mujoco
