@@ -6,7 +6,7 @@ deterministic per seed, so tracking settings are compared on saved plans: each s
 with its plan ``PLANS/NAME.h5`` (``gmmloco plan --scenario SCENES/NAME.yaml --seed N --out PLANS/NAME.h5``,
 N the seed in NAME) is executed once per ``--set`` variant by ``gmmloco execute --plan``, the same
 tracking ``gmmloco eval`` runs after its plan. Prints a markdown table: successes (the open-loop rule of
-``stages/eval/aggregate.py``), foot-in-hole steps per run (the reference's own in brackets), and the
+``gmmloco eval``, :func:`stages.eval.aggregate.failures`), foot-in-hole steps per run (the reference's own in brackets), and the
 feet's touchdown error against the reference (first contact step of every stance, xy).
 
   python bench/replay_tracking.py --scenes S --plans P --out runs/replay \\
@@ -25,6 +25,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from stages.eval.aggregate import failures
+from stages.plan.scenario import load_scenario
+
 
 def touchdown_errors(rollout: Path) -> np.ndarray:
     with h5py.File(rollout, "r") as h:
@@ -32,12 +35,6 @@ def touchdown_errors(rollout: Path) -> np.ndarray:
         ref = h["reference/feet_pos"][:, :, :2]
     t, leg = np.nonzero(contact[1:] & ~contact[:-1])
     return np.linalg.norm(feet[t + 1, leg] - ref[t + 1, leg], axis=-1)
-
-
-def succeeded(m: dict) -> bool:
-    return (m["step_obstacle_contacts"] == 0 and m["collisions"] == 0 and not m["fell"]
-            and m["final_goal_error_m"] <= m.get("reach_tolerance", 0.15)
-            and m["goals_visited"] >= (m.get("goals_before_end") or 0))
 
 
 def main() -> int:
@@ -71,7 +68,7 @@ def main() -> int:
                 return 1
             m = json.loads(res.stdout)
             m = m.get("metrics", m)
-            ok += succeeded(m)
+            ok += not failures(m, "open_loop", load_scenario(scene).reach_tolerance)
             ref = m.get("reference_hole_steps") or 0
             cells.append(f"{m['step_obstacle_contacts']}" + (f" ({ref})" if ref else ""))
             errs.append(touchdown_errors(out))

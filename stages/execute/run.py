@@ -263,7 +263,7 @@ class Sim:
         self.scene = scene
         self.model, self.obstacle_ids = build_model(scene)
         self.runner = Runner(policy, mj_model=self.model, pushes=bool(cfg["pushes"]), seed=int(cfg["seed"]),
-                             xy_err_gain=float(cfg.get("tracking", {}).get("xy_err_gain", 1.0)))
+                             xy_err_gain=float(cfg["tracking"]["xy_err_gain"]))
         self.log = Log()
         self.goal_index = 0
         self.goals_reached = 0
