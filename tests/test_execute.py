@@ -310,10 +310,16 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
     for bad in ("mpc.context_clip=-1", "mpc.context_clip=nan"):
         with pytest.raises(UsageError, match="mpc.context_clip"):
             stage.resolve_config(sc, mode="mpc", sets=[bad])
-    # the policy's xy error gain (1: as in training)
-    assert stage.resolve_config(sc, mode="open_loop")["execute"]["tracking"]["xy_err_gain"] == 1.0
-    assert stage.resolve_config(sc, mode="mpc", sets=["tracking.xy_err_gain=2.5"])["execute"]["tracking"]["xy_err_gain"] == 2.5
-    for bad in ("tracking.xy_err_gain=0", "tracking.xy_err_gain=-1", "tracking.xy_err_gain=nan", "tracking.xy_err_gain=inf"):
+    # the policy's xy error gain: auto = 3 for open-loop runs in scenes with holes, else 1 (as in training)
+    gain = lambda scene, mode, sets=(): stage.resolve_config(scene, mode=mode, sets=list(sets))["execute"]["tracking"]["xy_err_gain"]
+    holes = load_scenario("step_crosswalk")
+    assert gain(sc, "open_loop") == 1.0 and gain(sc, "mpc") == 1.0 and gain(holes, "mpc") == 1.0
+    assert gain(holes, "open_loop") == stage.XY_ERR_GAIN_HOLES == 3.0
+    assert gain(sc, "mpc", ["tracking.xy_err_gain=2.5"]) == 2.5 and gain(holes, "open_loop", ["tracking.xy_err_gain=1"]) == 1.0
+    # the plan's hole-margin term: the open-loop plan has it, an MPC plan only with mpc.hole_margin
+    weight = lambda mode, sets=(): stage.resolve_config(holes, mode=mode, sets=list(sets))["plan"]["weights"]["step_obs_margin_feet"]
+    assert weight("open_loop") == 1e4 and weight("mpc") == 0.0 and weight("mpc", ["mpc.hole_margin=true"]) == 1e4
+    for bad in ("tracking.xy_err_gain=-1", "tracking.xy_err_gain=nan", "tracking.xy_err_gain=inf"):
         with pytest.raises(UsageError, match="tracking.xy_err_gain"):
             stage.resolve_config(sc, mode="open_loop", sets=[bad])
 

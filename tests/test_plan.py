@@ -76,6 +76,41 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     assert planner._signature(planner._prepare(start, build_task(crowded, cfg, T), jax.random.PRNGKey(0))) != sig
 
 
+def test_polish_only_terms_act_in_the_polish_and_not_in_the_gmmvi_run(ar_model):
+    sc = load_scenario("step_crosswalk").with_goals(end=(-0.6, 0.2))
+    opts = {"horizon_s": 0.8, "iterations": 6, "components": 3, "samples": 8}
+    start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
+    key = jax.random.PRNGKey(3)
+
+    def plan(weight, only):
+        cfg = stage.resolve_config(sc, "autoregressive", options=opts, sets=[
+            f"weights.step_obs_margin_feet={weight}", "tolerances.step_obs_margin=0.5", "polish.steps=5", "polish.only_steps=5",
+            f"polish.only_terms=[{', '.join(only)}]"])
+        T = stage.horizon_steps(cfg)
+        planner = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
+        task = build_task(sc, cfg, T)
+        return planner.plan(start, task, key)[0], planner, task
+
+    off, off_planner, _ = plan(0.0, [])
+    only, planner, task = plan(1e5, ["step_obs_margin_feet"])
+    # an optional term at weight 0 is not computed at all; at any other weight it is
+    assert "step_obs_margin_feet" in off_planner.spec.reward.skip and not planner.spec.reward.skip
+    everywhere, _, _ = plan(1e5, [])
+    # the GMMVI run is the one without the term; with the term everywhere it is another run
+    np.testing.assert_array_equal(only.trace["elbo"], off.trace["elbo"])
+    assert not np.array_equal(everywhere.trace["elbo"], off.trace["elbo"])
+    # the final values (and the plan's terms) are on the full reward, the polish-only term included
+    s32, t32 = jax.tree.map(np.float32, start), jax.tree.map(np.float32, task)
+    value, terms = total_reward(planner.decode(only.best_z, s32), start, t32, planner.spec.reward)
+    assert float(value) == pytest.approx(float(only.best_reward), rel=1e-4)
+    assert float(only.best_terms["step_obs_margin_feet"]) < 0.0  # the 0.5 m margin reaches the standing feet
+    assert not np.array_equal(only.best_z, off.best_z)  # the second polish stage moved the plan
+    # a scene without holes plans exactly as without the term (no second stage: it would be 0 there)
+    sc = load_scenario("wall_gap")
+    a, b = plan(0.0, []), plan(1e5, ["step_obs_margin_feet"])
+    np.testing.assert_array_equal(a[0].best_z, b[0].best_z)
+
+
 def test_cli_plan_end_to_end(tmp_path, run_cli, synthetic_dataset):
     vae = write_untrained_vae(tmp_path / "vae.h5", "autoregressive", size="tiny")
     out, png = tmp_path / "plan.h5", tmp_path / "plan.png"

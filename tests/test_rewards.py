@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from stages.plan import rewards as R
-from stages.plan.obstacles import inside, make_obstacles, rect_potential, smoothstep
+from stages.plan.obstacles import (
+    inside,
+    make_obstacles,
+    margin_penalty,
+    rect_potential,
+    signed_distances,
+    smoothstep,
+)
 from stages.plan.planner import build_task
 from stages.plan.scenario import parse_scenario
 from stages.robot.representation import AbsTrajectory, abs_to_rel
@@ -192,6 +199,36 @@ def test_step_obstacles_only_in_contact():
     assert term("step_obs_avoid_feet", straight(contact=0.0), t) == 0.0
     v = R.violations(straight(), t)
     assert int(v["step_obstacle_violation_steps"]) == 10 and int(v["obstacle_violation_steps"]) == 0
+
+
+def test_signed_distances_are_exact_for_circles_and_rotated_rectangles():
+    obs = make_obstacles([((1.0, 0.0), 0.2)], [((0.0, 0.0), (0.4, 0.2), np.pi / 2)], capacity=(2, 2))
+    p = jnp.array([[1.5, 0.0], [1.0, 0.1], [0.0, 0.0], [0.0, 0.3], [0.4, 0.5]])
+    d = np.asarray(signed_distances(p, obs))
+    assert d.shape == (5, 4) and np.all(d[:, [1, 3]] > 1e3)  # the padding is far away
+    np.testing.assert_allclose(d[:, 0], [0.3, -0.1, 0.8, np.hypot(1.0, 0.3) - 0.2, np.hypot(0.6, 0.5) - 0.2], atol=1e-6)
+    # the 0.4 x 0.2 rectangle turned by 90 degrees spans x in [-0.1, 0.1], y in [-0.2, 0.2]
+    np.testing.assert_allclose(d[:, 2], [1.4, 0.9, -0.1, 0.1, np.hypot(0.3, 0.3)], atol=1e-6)
+
+
+def test_margin_penalty_is_zero_beyond_the_margin_one_at_the_edge_and_grows_inside():
+    obs = make_obstacles([], [((0.0, 0.0), (0.2, 1.0), 0.0)])  # a strip spanning x in [-0.1, 0.1]
+    x = jnp.array([[0.2, 0.0], [0.16, 0.0], [0.13, 0.0], [0.1, 0.0], [0.05, 0.0], [0.0, 0.0]])
+    f = np.asarray(margin_penalty(x, obs, 0.06))
+    np.testing.assert_allclose(f, [0.0, 0.0, 0.25, 1.0, (0.11 / 0.06) ** 2, (0.16 / 0.06) ** 2], rtol=1e-5, atol=1e-7)
+    # deep inside, right of the centre line: the penalty falls towards the nearest (right) edge, as fast as
+    # d/dx ((0.06 + 0.1 - x) / 0.06)^2 = -2 (0.13 / 0.06) / 0.06 at x = 0.03, and not at all along the strip
+    g = np.asarray(jax.grad(lambda p: margin_penalty(p, obs, 0.06))(jnp.array([0.03, 0.2])))
+    np.testing.assert_allclose(g, [-2 * (0.13 / 0.06) / 0.06, 0.0], rtol=1e-4, atol=1e-6)
+
+
+def test_step_obstacle_margin_term_counts_feet_in_contact_near_holes():
+    # the FL foot at (0.19, 0.14): a hole edge 0.03 m away -> ((0.06 - 0.03) / 0.06)^2 = 0.25 per step
+    hole = {"step_obstacles": {"rectangles": [{"center": [0.19, 0.22], "size": [0.5, 0.1]}]}}
+    t = task_for(hole, tolerances={"step_obs_margin": 0.06})
+    assert term("step_obs_margin_feet", straight(contact=1.0), t) == pytest.approx(-0.25, rel=1e-4)
+    assert term("step_obs_margin_feet", straight(contact=0.0), t) == 0.0
+    assert term("step_obs_margin_feet", straight(), task_for({}, tolerances={"step_obs_margin": 0.06})) == 0.0
 
 
 def test_match_old_reference():

@@ -44,13 +44,16 @@ Execute keys::
                            # goal_distance.rise_gain; stages/plan/navigation.py); 0: the end point only
       select: reward       # which final component an MPC plan takes (sets the plan's select.rule; open-loop
                            # plans take the plan config's, feasible); feasible measured no better in MPC
+      hole_margin: false   # keep the plan's step_obs_margin_feet term in MPC plans (open-loop plans have it;
+                           # false: its weight is 0 in MPC, where it has not been measured)
     footholds:             # planned footholds moved away from hole edges (stages.execute.footholds)
       clearance: 0.05      # m from the foot centre to the nearest hole; 0: off
       max_shift: 0.03      # m: the largest move of one foothold
     tracking:
-      xy_err_gain: 1.0     # the base xy position error the policy observes is scaled by this (1: as in training);
-                           # 3 halves the feet's touchdown error on open-loop plans, success not measurably higher
-                           # (bench/results/cpu-eval-xy-gain.md)
+      xy_err_gain: 0.0     # the base xy position error the policy observes is scaled by this (1: as in training);
+                           # 0: auto = 3 for open-loop runs in scenes with holes (it halves the feet's touchdown
+                           # error; bench/results/cpu-eval-hole-margin.md), else 1 (hole-free scenes and MPC were
+                           # measured at 1; bench/results/cpu-eval-xy-gain.md)
 """
 
 from __future__ import annotations
@@ -80,8 +83,10 @@ from stages.shipped import policy_path as resolve_policy
 from stages.vae.api import StartState
 
 MODES = ("open_loop", "mpc")
-#: tracking.xy_err_gain default (see the module docstring): as in training
-XY_ERR_GAIN = 1.0
+#: tracking.xy_err_gain default (see the module docstring): 0 = auto, which resolves to XY_ERR_GAIN_HOLES for
+#: open-loop runs in scenes with holes and to 1 (as in training) otherwise
+XY_ERR_GAIN = 0.0
+XY_ERR_GAIN_HOLES = 3.0
 DELAY_MODES = ("fixed", "auto", "realtime")
 #: the --vae of MPC runs when neither the config nor the scenario names one
 MPC_VAE = "autoregressive-nocontact"
@@ -119,6 +124,7 @@ def default_config() -> dict[str, Any]:
             "predict_start": True,
             "rise_gain": 5.0,
             "select": "reward",
+            "hole_margin": False,
         },
         "footholds": dict(FOOTHOLD_DEFAULTS),
         "tracking": {"xy_err_gain": XY_ERR_GAIN},
@@ -143,8 +149,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(fh["clearance"] >= 0 and fh["max_shift"] >= 0,
             f"footholds.clearance and footholds.max_shift must be >= 0 m, got {fh['clearance']} and {fh['max_shift']}")
     g = cfg["tracking"]["xy_err_gain"]
-    require(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g) and g > 0,
-            f"tracking.xy_err_gain must be a finite number > 0 (1: as in training), got {g!r}")
+    require(isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g) and g >= 0,
+            f"tracking.xy_err_gain must be a finite number >= 0 (1: as in training, 0: auto), got {g!r}")
     parse_start(cfg["start"])
     m = cfg["mpc"]
     require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")
@@ -195,17 +201,23 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     if cfg["mode"] == "mpc" and cfg["duration_s"] <= 0:
         cfg["duration_s"] = float(scen.get("duration_s", MPC_DURATION_S))
     check_config(cfg)
+    if cfg["tracking"]["xy_err_gain"] == 0:  # auto
+        holes = bool(sc.step_circles or sc.step_rectangles)
+        cfg["tracking"]["xy_err_gain"] = XY_ERR_GAIN_HOLES if cfg["mode"] == "open_loop" and holes else 1.0
     kind = vae_kind(vae_choice(cfg, sc))
     plan_opts: dict[str, Any] = {}
     if cfg["mode"] == "mpc":
         plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
-                     "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"]},
+                     "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"],
+                                "only_steps": cfg["mpc"]["polish_steps"]},
                      "goal_distance": {"rise_gain": cfg["mpc"]["rise_gain"]}, "select": {"rule": cfg["mpc"]["select"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):
         pcfg = merge(pcfg, part)
     if cfg["mode"] == "mpc" and not cfg["mpc"]["match_old_ref"]:
         pcfg["weights"]["match_old_ref_abs"] = 0.0
+    if cfg["mode"] == "mpc" and not cfg["mpc"]["hole_margin"]:
+        pcfg["weights"]["step_obs_margin_feet"] = 0.0
     plan_stage.check_config(pcfg)
     return {"execute": cfg, "plan": pcfg}
 

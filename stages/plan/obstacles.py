@@ -105,6 +105,25 @@ def potential(p: Any, obs: Obstacles, circle_tol: Any, rect_tol: Any, expos: Seq
     return circle_potential(p, obs, circle_tol) + rect_potential(p, obs, rect_tol, expos, weights)
 
 
+def signed_distances(p: Any, obs: Obstacles) -> Any:
+    """Exact signed distance (m) from p [..., 2] to every shape's boundary -> [..., C + R]: > 0 outside,
+    < 0 inside (circles first, then rectangles); padding entries are about 1e4 m away."""
+    dc = jnp.sqrt(jnp.sum((p[..., None, :] - obs.circle_center) ** 2, -1) + 1e-12) - obs.circle_radius
+    q = jnp.abs(_local(p, obs)) - 0.5 * obs.rect_size  # [..., R, 2]
+    out = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, -1) + 1e-12)
+    dr = jnp.where(jnp.max(q, -1) > 0.0, out, jnp.max(q, -1))
+    return jnp.concatenate([dc, dr], -1)
+
+
+def margin_penalty(p: Any, obs: Obstacles, margin: Any) -> Any:
+    """Sum over real shapes of ((margin - signed distance)+ / margin)^2 at p [..., 2] -> [...]: 0 from
+    ``margin`` (m) away, 1 on the boundary, growing with the depth inside (a slope everywhere inside,
+    unlike the bounded potentials above, so a point deep in a hole is still pushed out)."""
+    mask = jnp.concatenate([obs.circle_mask, obs.rect_mask], -1)
+    m = jnp.maximum(margin, 1e-6)
+    return jnp.sum(mask * (jnp.maximum(m - signed_distances(p, obs), 0.0) / m) ** 2, -1)
+
+
 def inside(p: Any, obs: Obstacles, margin: float = 0.0) -> Any:
     """Exact geometry (no tolerance unless ``margin`` grows every shape by it, m): is p [..., 2] inside
     any real obstacle? -> bool [...]."""

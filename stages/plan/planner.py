@@ -42,6 +42,7 @@ from stages.plan.rewards import (
     REWARD_NAMES,
     RewardStatic,
     Task,
+    term_is_void,
     total_reward,
     violations,
 )
@@ -68,6 +69,11 @@ class PlannerSpec:
     polish_steps: int = 0  # > 0: Adam steps on log p~ from each component's best final sample (ours)
     polish_lr: float = 0.1
     polish_components: int = 0  # polish only the best this many components (0: all K)
+    # reward terms that act in a second polish stage only (ours): the GMMVI run and the first
+    # ``polish_steps`` leave them out, then ``polish_only_steps`` more Adam steps climb the full reward
+    # from there; they refine the plan found without changing where it goes (no polish: they are off)
+    polish_only: tuple[str, ...] = ()
+    polish_only_steps: int = 0
     # which component's best sample is the plan (ours; "reward": Algorithm 2 line 9, the highest reward):
     # "feasible" takes, among the components within ``select_band`` x |best reward| of the best, the one
     # with the fewest exact violation steps (obstacles + feet down in holes), then the highest reward
@@ -154,9 +160,9 @@ class Planner:
     def decode(self, z: Any, start: StartState) -> Decoded:
         return _crop(self.model.decode(z, start, self.horizon_steps), self.horizon_steps)
 
-    def log_density(self, start: StartState, task: Task, z: Any) -> tuple[Any, dict]:
+    def log_density(self, start: StartState, task: Task, z: Any, static: RewardStatic | None = None) -> tuple[Any, dict]:
         """log p~(z) = sum_k w_k r_k(decode(z)) and the weighted terms (Algorithm 2, lines 4-5)."""
-        return total_reward(self.decode(z, start), start, task, self.spec.reward)
+        return total_reward(self.decode(z, start), start, task, self.spec.reward if static is None else static)
 
     def _impl(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> PlanResult:
         self.trace_count += 1  # runs only while tracing: counts compilations
@@ -170,11 +176,19 @@ class Planner:
             gmm = gmm.replace(means=gmm.means.at[0].set(warm.mean),
                               chols=gmm.chols.at[0].set(std0 if sp.diagonal else jnp.diag(std0)))
 
+        # polish-only terms that are computed and can be non-zero here (a scene without holes plans exactly
+        # as without the hole-margin stage); without a polish they are off altogether
+        only = tuple(t for t in sp.polish_only if t not in sp.reward.skip and not term_is_void(t, task))
+        static_fit = dataclasses.replace(sp.reward, skip=tuple(sp.reward.skip) + only) if only else None
+
+        def ld_fit(z):  # the GMMVI run's log density: without the polish-only terms
+            return self.log_density(start, task, z, static_fit)
+
         def ld(z):
             return self.log_density(start, task, z)
 
         gmm, trace, (xs, vals, terms) = gmmvi.run(
-            ld, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
+            ld_fit, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
             callback=self._on_iteration if sp.progress_every > 0 else None, callback_every=sp.progress_every,
             keep_last_batch=True)
         # Algorithm 2 line 9: the best of the final iteration's samples (and the best of each component)
@@ -184,8 +198,13 @@ class Planner:
         if sp.polish_steps > 0:
             m = K if sp.polish_components <= 0 else min(int(sp.polish_components), K)
             top = jnp.argsort(-comp_reward)[:m]
-            z_top, r_top = polish(lambda z: ld(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
+            z_top, r_top = polish(lambda z: ld_fit(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
+            if only and sp.polish_only_steps > 0:  # then on the full reward, the polish-only terms included
+                r_top = jax.vmap(lambda z: ld(z)[0])(z_top)
+                z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_only_steps, sp.polish_lr)
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
+            if only:  # every component's value on the full reward (the unpolished ones too)
+                comp_reward = jax.vmap(lambda z: ld(z)[0])(comp_z)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)

@@ -23,12 +23,13 @@ import jax.numpy as jnp
 from flax import struct
 
 from stages.plan.navigation import GoalField, field_distance
-from stages.plan.obstacles import Obstacles, inside, potential
+from stages.plan.obstacles import Obstacles, inside, margin_penalty, potential
 from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
 from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
 from stages.robot.rotations import wrap_angle
 
-#: Table A.12 (+ two the table does not list, our choice: goal_angle_end, match_old_ref_abs), except
+#: Table A.12 (+ three the table does not list, our choice: goal_angle_end, match_old_ref_abs and
+#: step_obs_margin_feet, which the plan config applies in the polish only; see r_step_obs_margin_feet), except
 #: goal_pos_mid: 6e4 (Table A.12: 1e4; ours since 2026-12-18): the end goal is pulled by goal_pos_end
 #: plus goal_pos_end_steps (1e4 + 1e3 x 30.5 steps, about 4e4), the mid goal only by its one step, and at
 #: 1e4 the 6 s plans cut past it 0.1-0.3 m away (examples/scenarios/README.md).
@@ -50,9 +51,20 @@ DEFAULT_WEIGHTS: dict[str, float] = {
     "obs_avoid_additional": 2.0e4,
     "obs_avoid_base": 1.0e4,
     "step_obs_avoid_feet": 1.3e4,
+    "step_obs_margin_feet": 1.0e4,
     "match_old_ref_abs": 1.0e4,
 }
 REWARD_NAMES: tuple[str, ...] = tuple(DEFAULT_WEIGHTS)
+#: terms that are not computed at all while their configured weight is 0
+OPTIONAL_TERMS: tuple[str, ...] = ("step_obs_margin_feet",)
+#: the Task obstacle set a term looks at: without any (a padded capacity of 0) it is 0 for every plan
+TERM_OBSTACLES: dict[str, str] = {"step_obs_margin_feet": "step_obstacles"}
+
+
+def term_is_void(name: str, task: Task) -> bool:
+    """Whether a term is 0 for every plan of this task by its shapes alone (static under jit)."""
+    field = TERM_OBSTACLES.get(name)
+    return field is not None and sum(getattr(task, field).capacity) == 0
 SPLINE_TERMS: tuple[str, ...] = ("spline_dphase_in_range", "spline_start_rel", "spline_start_abs")
 #: The "common" rewards of the thesis's evaluation (4.3.1): all but the spline-specific ones.
 COMMON_TERMS: tuple[str, ...] = tuple(n for n in REWARD_NAMES if n not in SPLINE_TERMS)
@@ -73,6 +85,7 @@ DEFAULT_TOLERANCES: dict[str, float] = {
     "obs_rect_tol": 0.25,
     "step_obs_circle_tol": 0.1,
     "step_obs_rect_tol": 0.15,
+    "step_obs_margin": 0.06,  # m: the clearance from a hole's edge that r_step_obs_margin_feet asks of a foot in contact
     "foot_radius": FOOT_RADIUS,  # m
 }
 
@@ -93,6 +106,9 @@ class RewardStatic:
     step_obs_rect_ells_expos: tuple[int, ...] = (2, 4)
     step_obs_rect_ells_weights: tuple[float, ...] = (1.0, 1.0)
     dt: float = CONTROL_DT
+    # terms not computed (valued 0): an optional term whose configured weight is 0 costs nothing
+    # (stages.plan.stage.planner_spec), and a polish-only term is left out of the GMMVI run
+    skip: tuple[str, ...] = ()
 
 
 @struct.dataclass
@@ -328,6 +344,21 @@ def r_step_obs_avoid_feet(d, start, task, static):
     return -jnp.mean(jnp.sum(d.abs.contact * f, -1))
 
 
+def r_step_obs_margin_feet(d, start, task, static):
+    """Ours: feet in contact closer than ``step_obs_margin`` to a hole's edge (exact geometry, the same
+    metres for a narrow strip as for a wide patch), ((margin - distance)+ / margin)^2 per foot and hole,
+    growing with the depth inside; -(1/T) sum_t.
+
+    Eq. 42's potential is bounded (1 anywhere inside a hole, flat at its middle) and its reach outside
+    scales with the hole's size, so plans keep feet 1-4 cm from narrow strips and a foot inside is not
+    pushed out. This term asks for the same clearance next to every hole and slopes all the way in. In
+    the GMMVI run it shuts plans out of the hole fields (Step Crosswalk tuning seed 0 stopped 0.75 m
+    short), so the plan config applies it in the polish only (``polish.only_terms``): the run finds the
+    basin on the thesis's rewards, the polish moves the footholds (examples/scenarios/README.md)."""
+    f = margin_penalty(d.abs.feet_pos[..., :2], task.step_obstacles, task.tol["step_obs_margin"])
+    return -jnp.mean(jnp.sum(d.abs.contact * f, -1))
+
+
 # ----------------------------------------------------------------------------------------------
 # MPC (3.4.6)
 # ----------------------------------------------------------------------------------------------
@@ -351,8 +382,9 @@ TERMS: dict[str, Callable] = {name: globals()[f"r_{name}"] for name in REWARD_NA
 
 
 def reward_terms(d, start, task: Task, static: RewardStatic) -> dict[str, Any]:
-    """Unweighted values of every term for one decoded sample."""
-    return {name: fn(d, start, task, static) for name, fn in TERMS.items()}
+    """Unweighted values of every term for one decoded sample (0 for the terms in ``static.skip``)."""
+    return {name: (jnp.zeros((), jnp.float32) if name in static.skip else fn(d, start, task, static))
+            for name, fn in TERMS.items()}
 
 
 def total_reward(d, start, task: Task, static: RewardStatic) -> tuple[Any, dict[str, Any]]:

@@ -43,6 +43,8 @@ from stages.plan.rewards import (
     DEFAULT_KNEE_OFFSET,
     DEFAULT_TOLERANCES,
     DEFAULT_WEIGHTS,
+    OPTIONAL_TERMS,
+    REWARD_NAMES,
     RewardStatic,
 )
 from stages.plan.scenario import Scenario
@@ -95,7 +97,9 @@ def default_config() -> dict[str, Any]:
         # 200-iteration Wall Gap plan and recover what the final samples lack of their basin's optimum
         # (examples/scenarios/README.md: Wall Gap plans that ended short; 200 steps left 0.15-0.22 m on
         # the tuning seeds). MPC sets its own (mpc.polish_*)
-        "polish": {"steps": 800, "lr": 0.1, "components": 0},
+        # only_terms: reward terms left out of the GMMVI run and the first ``steps``, then added for
+        # ``only_steps`` more (stages.plan.rewards.r_step_obs_margin_feet says why)
+        "polish": {"steps": 800, "lr": 0.1, "components": 0, "only_terms": ["step_obs_margin_feet"], "only_steps": 400},
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
         # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|
         "select": {"rule": "feasible", "band": 0.25},
@@ -152,13 +156,20 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
     po = cfg["polish"]
     require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
-            and isinstance(po["components"], int) and po["components"] >= 0,
-            "polish.steps and polish.components must be integers >= 0 and polish.lr > 0")
+            and isinstance(po["components"], int) and po["components"] >= 0
+            and isinstance(po["only_steps"], int) and po["only_steps"] >= 0,
+            "polish.steps, polish.only_steps and polish.components must be integers >= 0 and polish.lr > 0")
+    only = po["only_terms"]
+    bad = [t for t in only if t not in REWARD_NAMES] if isinstance(only, list) else [only]
+    require(not bad, f"polish.only_terms must be a list of reward names, got {bad[0] if bad else None!r}; known: "
+            + ", ".join(REWARD_NAMES))
     for k, v in cfg["capacity"].items():
         require(isinstance(v, int) and 0 <= v <= 4096, f"capacity.{k} must be an integer in [0, 4096], got {v!r}")
     for k, v in cfg["tolerances"].items():
         require(v >= 0, f"tolerances.{k} must be >= 0, got {v}")
     require(cfg["tolerances"]["delta_lin"] > 0, "tolerances.delta_lin must be > 0")
+    require(cfg["tolerances"]["step_obs_margin"] > 0 or cfg["weights"]["step_obs_margin_feet"] == 0,
+            "tolerances.step_obs_margin must be > 0 m while weights.step_obs_margin_feet is not 0")
     gd = cfg["goal_distance"]
     require(gd["metric"] in METRICS, f"goal_distance.metric must be one of {', '.join(METRICS)}, got {gd['metric']!r}")
     require(isinstance(gd["cells"], int) and 8 <= gd["cells"] <= 1024,
@@ -204,11 +215,14 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
             obs_rect_ells_weights=tuple(float(v) for v in c["obs_rect_ells_weights"]),
             step_obs_rect_ells_expos=tuple(int(v) for v in c["step_obs_rect_ells_expos"]),
             step_obs_rect_ells_weights=tuple(float(v) for v in c["step_obs_rect_ells_weights"]),
+            skip=tuple(n for n in OPTIONAL_TERMS if float(cfg["weights"][n]) == 0.0),
         ),
         progress_every=progress_every,
         polish_steps=int(cfg["polish"]["steps"]),
         polish_lr=float(cfg["polish"]["lr"]),
         polish_components=int(cfg["polish"]["components"]),
+        polish_only=tuple(str(t) for t in cfg["polish"]["only_terms"]),
+        polish_only_steps=int(cfg["polish"]["only_steps"]),
         select=str(cfg["select"]["rule"]),
         select_band=float(cfg["select"]["band"]),
     )
