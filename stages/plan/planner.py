@@ -199,12 +199,13 @@ class Planner:
             m = K if sp.polish_components <= 0 else min(int(sp.polish_components), K)
             top = jnp.argsort(-comp_reward)[:m]
             z_top, r_top = polish(lambda z: ld_fit(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
-            if only and sp.polish_only_steps > 0:  # then on the full reward, the polish-only terms included
+            if only:  # then on the full reward, the polish-only terms included
                 r_top = jax.vmap(lambda z: ld(z)[0])(z_top)
-                z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_only_steps, sp.polish_lr)
+                if sp.polish_only_steps > 0:
+                    z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_only_steps, sp.polish_lr)
+                rest = jnp.argsort(-comp_reward)[m:]  # unpolished components: their full-reward values too
+                comp_reward = comp_reward.at[rest].set(jax.vmap(lambda z: ld(z)[0])(comp_z[rest]))
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
-            if only:  # every component's value on the full reward (the unpolished ones too)
-                comp_reward = jax.vmap(lambda z: ld(z)[0])(comp_z)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)

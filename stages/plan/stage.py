@@ -161,8 +161,7 @@ def check_config(cfg: dict[str, Any]) -> None:
             "polish.steps, polish.only_steps and polish.components must be integers >= 0 and polish.lr > 0")
     only = po["only_terms"]
     bad = [t for t in only if t not in REWARD_NAMES] if isinstance(only, list) else [only]
-    require(not bad, f"polish.only_terms must be a list of reward names, got {bad[0] if bad else None!r}; known: "
-            + ", ".join(REWARD_NAMES))
+    require(not bad, f"polish.only_terms must be a list of reward names, got {bad[:1]}; known: {', '.join(REWARD_NAMES)}")
     for k, v in cfg["capacity"].items():
         require(isinstance(v, int) and 0 <= v <= 4096, f"capacity.{k} must be an integer in [0, 4096], got {v!r}")
     for k, v in cfg["tolerances"].items():
