@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from stages.plan import stage
-from stages.plan.planner import Planner, build_task, select_feasible
+from stages.plan.planner import Planner, build_task, goals_missed, select_feasible
 from stages.plan.rewards import total_reward, violations
-from stages.plan.scenario import load_scenario
+from stages.plan.scenario import load_scenario, parse_scenario
 from stages.plan.start import make_start
+from stages.robot.representation import AbsTrajectory
 from stages.plan.testing import untrained_model, write_untrained_vae
 
 JSON_KEYS = ("scenario", "vae", "horizon_s", "iterations", "plan_seconds", "iterations_per_second", "best_reward",
@@ -50,7 +51,9 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     assert float(sum(terms.values())) == pytest.approx(float(sum(res.best_terms.values())), rel=1e-4)
     comp_v = [violations(planner.decode(z, s32), t32) for z in res.component_z]
     steps = np.array([int(v["obstacle_violation_steps"]) + int(v["step_obstacle_violation_steps"]) for v in comp_v])
-    k = int(select_feasible(np.asarray(res.component_reward), steps, planner.spec.select_band))
+    missed = np.array([int(goals_missed(planner.decode(z, s32).abs, t32, planner.spec.select_reach)) for z in res.component_z])
+    assert planner.spec.select_reach == pytest.approx(0.1)
+    k = int(select_feasible(np.asarray(res.component_reward), steps, planner.spec.select_band, missed))
     assert planner.spec.select == "feasible" and float(res.best_reward) == pytest.approx(float(res.component_reward[k]), rel=1e-6)
     assert int(res.violations["obstacle_violation_steps"]) + int(res.violations["step_obstacle_violation_steps"]) == steps[k]
     np.testing.assert_allclose(res.best_abs.base_pos, d.abs.base_pos, atol=1e-5)
@@ -218,6 +221,32 @@ def test_select_feasible_prefers_fewer_violations_within_the_band():
     assert int(select_feasible(reward, np.ones(5, int), 0.25)) == 3
     assert int(select_feasible(reward, np.array([48, 60, 3, 46, 3]), 0.25)) == 4  # a tie in violations: the reward
     assert int(select_feasible(np.array([-30000.0, -10000.0]), np.array([0, 5]), 0.25)) == 1  # outside the band
+    # then the fewest goals missed (Step Crosswalk held-out seed 110: two clean plans ending 0.16 and
+    # 0.10 m from the goal, the nearer one 480 lower in reward), still after the violations
+    assert int(select_feasible(reward, np.zeros(5, int), 0.25, np.array([0, 0, 1, 1, 1]))) == 1
+    assert int(select_feasible(reward, steps, 0.25, np.array([0, 0, 1, 0, 0]))) == 2
+    assert int(select_feasible(reward, np.zeros(5, int), 0.25, np.array([1, 1, 1, 1, 1]))) == 3
+    assert int(select_feasible(reward, np.zeros(5, int), 0.1, np.array([0, 0, 1, 1, 1]))) == 3  # 0 is outside the band
+
+
+def test_goals_missed_counts_the_end_at_the_last_step_and_the_mid_goal_at_its_closest():
+    def task_of(goals: dict):
+        sc = parse_scenario({"name": "t", "goals": goals})
+        return jax.tree.map(np.float32, build_task(sc, stage.resolve_config(sc, "autoregressive"), 5))
+
+    def traj(y):
+        x = [0.0, 0.3, 0.55, 0.8, 0.93]
+        pos = np.stack([x, y, [0.3] * 5], -1).astype(np.float32)
+        return AbsTrajectory(pos, np.zeros((5, 3), np.float32), np.zeros((5, 4, 3), np.float32), np.ones((5, 4), np.float32))
+
+    both = task_of({"end": [1.0, 0.0], "mid": [0.5, 0.5]})
+    near = traj([0.0, 0.2, 0.42, 0.2, 0.05])  # end 0.086 m off, the mid goal passed 0.094 m away
+    assert int(goals_missed(near, both, 0.1)) == 0
+    assert int(goals_missed(near, both, 0.09)) == 1
+    assert int(goals_missed(near, both, 0.08)) == 2
+    wide = traj([0.0, 0.2, 0.3, 0.2, 0.05])  # the mid goal passed 0.206 m away
+    assert int(goals_missed(wide, both, 0.1)) == 1
+    assert int(goals_missed(wide, task_of({"end": [1.0, 0.0]}), 0.1)) == 0  # no mid goal to miss
 
 
 def test_polish_climbs_to_the_optimum_and_never_gets_worse():
@@ -239,7 +268,7 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     from types import SimpleNamespace
 
     from stages.plan.rewards import REWARD_NAMES
-    from stages.plan.scenario import load_scenario
+    from stages.plan.scenario import load_scenario, parse_scenario
     from stages.plan.stage import default_config, plan_metrics
     from stages.robot.representation import AbsTrajectory
 
@@ -257,3 +286,19 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     assert m["mid_goal_error_m"] == pytest.approx(np.hypot(0.2, 0.1))  # at half time: x = 0.5
     assert m["mid_goal_pass_m"] == pytest.approx(0.1)  # passed at x = 0.7
     assert m["goal_error_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("sets, msg", [
+    (["select.reach=-0.1"], "select.reach must be a distance >= 0 in m"),
+    (["select.reach=true"], "'select.reach' must be a number"),
+    (["select.band=2"], "select.band must be in [0, 1]"),
+    (["polish.only_terms=[goal_pos_nowhere]"], "polish.only_terms must be a list of reward names"),
+    (["polish.only_steps=-1"], "polish"),
+    (["tolerances.step_obs_margin=0"], "tolerances.step_obs_margin must be > 0 m"),
+])
+def test_plan_config_checks_are_one_line_usage_errors(sets, msg):
+    from stages.errors import UsageError
+
+    with pytest.raises(UsageError) as e:
+        stage.resolve_config(load_scenario("step_crosswalk"), "autoregressive", sets=sets)
+    assert msg in str(e.value) and "\n" not in str(e.value)

@@ -76,25 +76,44 @@ class PlannerSpec:
     polish_only_steps: int = 0
     # which component's best sample is the plan (ours; "reward": Algorithm 2 line 9, the highest reward):
     # "feasible" takes, among the components within ``select_band`` x |best reward| of the best, the one
-    # with the fewest exact violation steps (obstacles + feet down in holes), then the highest reward
+    # with the fewest exact violation steps (obstacles + feet down in holes), then the fewest goals
+    # missed by more than ``select_reach`` m (the end goal at the last step, the mid goal at its closest
+    # approach; 0 = not counted), then the highest reward
     select: str = "reward"  # one of SELECT_RULES
     select_band: float = 0.25
+    select_reach: float = 0.0
 
 
 #: plan selection rules (PlannerSpec.select; plan config select.rule, execute mpc.select)
 SELECT_RULES = ("reward", "feasible")
 
 
-def select_feasible(reward: Any, violation_steps: Any, band: float) -> Any:
+def select_feasible(reward: Any, violation_steps: Any, band: float, goals_missed: Any = None) -> Any:
     """Index of the plan among candidates [K]: of those whose reward is within ``band`` x |best| of the
-    best, the fewest violation steps, then the highest reward (feasibility first, as in constrained
-    evolutionary search; the band keeps a plan that gives the task up from winning for having no
-    violation)."""
+    best, the fewest violation steps, then the fewest ``goals_missed`` [K] (if given), then the highest
+    reward (feasibility first, as in constrained evolutionary search; the band keeps a plan that gives
+    the task up from winning for having no violation). The goal rewards are Huber distances, nearly flat
+    within 0.2 m of a goal, so two clean plans that end 0.10 and 0.16 m away can rank either way."""
     best = jnp.max(reward)
     near = reward >= best - band * jnp.abs(best)
-    v = jnp.where(near, violation_steps, jnp.iinfo(jnp.int32).max)
-    fewest = near & (v == jnp.min(v))
-    return jnp.argmax(jnp.where(fewest, reward, -jnp.inf))
+
+    def fewest(ok: Any, count: Any) -> Any:
+        c = jnp.where(ok, count, jnp.iinfo(jnp.int32).max)
+        return ok & (c == jnp.min(c))
+
+    ok = fewest(near, violation_steps)
+    if goals_missed is not None:
+        ok = fewest(ok, goals_missed)
+    return jnp.argmax(jnp.where(ok, reward, -jnp.inf))
+
+
+def goals_missed(abs_traj: AbsTrajectory, task: Task, reach: float) -> Any:
+    """How many active goals a plan misses by more than ``reach`` m: the end goal by the last step's base
+    xy, the mid goal by the closest approach (the open-loop success rule of stages.eval.aggregate)."""
+    xy = abs_traj.base_pos[:, :2]
+    end = jnp.linalg.norm(xy[-1] - task.goal_end) > reach
+    mid = jnp.min(jnp.linalg.norm(xy - task.goal_mid, axis=-1)) > reach
+    return (end * (task.goal_end_active > 0)).astype(jnp.int32) + (mid * (task.goal_mid_active > 0)).astype(jnp.int32)
 
 
 class WarmStart(NamedTuple):
@@ -212,8 +231,10 @@ class Planner:
         violations_of = lambda rel, ab: violations(Decoded(rel=rel, abs=ab, latents=None, aux={}), task)
         if sp.select == "feasible":
             comp_v = jax.vmap(violations_of)(rels[:K], pick(abss, jnp.arange(K)))
+            missed = (jax.vmap(lambda ab: goals_missed(ab, task, sp.select_reach))(pick(abss, jnp.arange(K)))
+                      if sp.select_reach > 0 else None)
             best_k = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
-                                     sp.select_band)
+                                     sp.select_band, missed)
             best_v = pick(comp_v, best_k)
         else:
             best_k = jnp.argmax(comp_reward)

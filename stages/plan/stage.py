@@ -101,8 +101,10 @@ def default_config() -> dict[str, Any]:
         # ``only_steps`` more (stages.plan.rewards.r_step_obs_margin_feet says why)
         "polish": {"steps": 800, "lr": 0.1, "components": 0, "only_terms": ["step_obs_margin_feet"], "only_steps": 400},
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
-        # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|
-        "select": {"rule": "feasible", "band": 0.25},
+        # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|,
+        # then the fewest goals missed by more than ``reach`` m (0 = not counted; 0.1 is two thirds of
+        # the default goals.reach_tolerance, the rest left to the tracking), then the reward
+        "select": {"rule": "feasible", "band": 0.25, "reach": 0.1},
         # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
         # them share one compiled planner
         "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
@@ -154,6 +156,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     se = cfg["select"]
     require(se["rule"] in SELECT_RULES, f"select.rule must be one of {', '.join(SELECT_RULES)}, got {se['rule']!r}")
     require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
+    require(isinstance(se["reach"], (int, float)) and not isinstance(se["reach"], bool) and 0 <= se["reach"] < math.inf,
+            f"select.reach must be a distance >= 0 in m (0: goals not counted), got {se['reach']!r}")
     po = cfg["polish"]
     require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
             and isinstance(po["components"], int) and po["components"] >= 0
@@ -224,6 +228,7 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         polish_only_steps=int(cfg["polish"]["only_steps"]),
         select=str(cfg["select"]["rule"]),
         select_band=float(cfg["select"]["band"]),
+        select_reach=float(cfg["select"]["reach"]),
     )
 
 
