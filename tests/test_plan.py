@@ -53,7 +53,8 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     steps = np.array([int(v["obstacle_violation_steps"]) + int(v["step_obstacle_violation_steps"]) for v in comp_v])
     missed = np.array([int(goals_missed(planner.decode(z, s32).abs, t32, planner.spec.select_reach)) for z in res.component_z])
     assert planner.spec.select_reach == pytest.approx(0.1)
-    k = int(select_feasible(np.asarray(res.component_reward), steps, planner.spec.select_band, missed))
+    k = int(select_feasible(np.asarray(res.component_reward), steps, planner.spec.select_band, missed,
+                            planner.spec.select_clean_band))
     assert planner.spec.select == "feasible" and float(res.best_reward) == pytest.approx(float(res.component_reward[k]), rel=1e-6)
     assert int(res.violations["obstacle_violation_steps"]) + int(res.violations["step_obstacle_violation_steps"]) == steps[k]
     np.testing.assert_allclose(res.best_abs.base_pos, d.abs.base_pos, atol=1e-5)
@@ -227,6 +228,14 @@ def test_select_feasible_prefers_fewer_violations_within_the_band():
     assert int(select_feasible(reward, steps, 0.25, np.array([0, 0, 1, 0, 0]))) == 2
     assert int(select_feasible(reward, np.zeros(5, int), 0.25, np.array([1, 1, 1, 1, 1]))) == 3
     assert int(select_feasible(reward, np.zeros(5, int), 0.1, np.array([0, 0, 1, 1, 1]))) == 3  # 0 is outside the band
+    # a clean plan (no violation, no goal missed) within clean_band wins over the band's pick (Step
+    # Checkerboard spline held-out 100: clean at the goal at 1.45 x the best reward, picked 0.19 m short)
+    cb_reward = np.array([-24238.0, -9204.0, -7776.0, -11254.0, -11538.0], np.float32)
+    cb_steps, cb_missed = np.array([24, 0, 7, 0, 24]), np.array([1, 1, 0, 0, 0])
+    assert int(select_feasible(cb_reward, cb_steps, 0.25, cb_missed)) == 1
+    assert int(select_feasible(cb_reward, cb_steps, 0.25, cb_missed, 0.5)) == 3
+    assert int(select_feasible(cb_reward, cb_steps, 0.25, cb_missed, 0.4)) == 1  # beyond the clean band
+    assert int(select_feasible(cb_reward, cb_steps, 0.25, np.array([1, 1, 0, 1, 0]), 0.5)) == 1  # none clean
 
 
 def test_goals_missed_counts_the_end_at_the_last_step_and_the_mid_goal_at_its_closest():
@@ -292,6 +301,7 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     (["select.reach=-0.1"], "select.reach must be a distance >= 0 in m"),
     (["select.reach=true"], "'select.reach' must be a number"),
     (["select.band=2"], "select.band must be in [0, 1]"),
+    (["select.clean_band=-1"], "select.clean_band must be in [0, 1]"),
     (["polish.only_terms=[goal_pos_nowhere]"], "polish.only_terms must be a list of reward names"),
     (["polish.only_steps=-1"], "polish"),
     (["tolerances.step_obs_margin=0"], "tolerances.step_obs_margin must be > 0 m"),

@@ -82,18 +82,24 @@ class PlannerSpec:
     select: str = "reward"  # one of SELECT_RULES
     select_band: float = 0.25
     select_reach: float = 0.0
+    select_clean_band: float = 0.0  # a clean plan (no violation, no goal missed) within this x |best| wins
 
 
 #: plan selection rules (PlannerSpec.select; plan config select.rule, execute mpc.select)
 SELECT_RULES = ("reward", "feasible")
 
 
-def select_feasible(reward: Any, violation_steps: Any, band: float, goals_missed: Any = None) -> Any:
+def select_feasible(reward: Any, violation_steps: Any, band: float, goals_missed: Any = None,
+                    clean_band: float = 0.0) -> Any:
     """Index of the plan among candidates [K]: of those whose reward is within ``band`` x |best| of the
     best, the fewest violation steps, then the fewest ``goals_missed`` [K] (if given), then the highest
     reward (feasibility first, as in constrained evolutionary search; the band keeps a plan that gives
     the task up from winning for having no violation). The goal rewards are Huber distances, nearly flat
-    within 0.2 m of a goal, so two clean plans that end 0.10 and 0.16 m away can rank either way."""
+    within 0.2 m of a goal, so two clean plans that end 0.10 and 0.16 m away can rank either way.
+
+    Before that, with ``goals_missed`` given: a clean plan (no violation step, no goal missed) within
+    ``clean_band`` x |best| of the best wins over every plan that is not, highest reward first (a
+    Step Checkerboard plan clean and at its goal 45 % below the best lost to one 0.19 m short)."""
     best = jnp.max(reward)
     near = reward >= best - band * jnp.abs(best)
 
@@ -102,9 +108,11 @@ def select_feasible(reward: Any, violation_steps: Any, band: float, goals_missed
         return ok & (c == jnp.min(c))
 
     ok = fewest(near, violation_steps)
-    if goals_missed is not None:
-        ok = fewest(ok, goals_missed)
-    return jnp.argmax(jnp.where(ok, reward, -jnp.inf))
+    if goals_missed is None:
+        return jnp.argmax(jnp.where(ok, reward, -jnp.inf))
+    ok = fewest(ok, goals_missed)
+    clean = (violation_steps == 0) & (goals_missed == 0) & (reward >= best - max(band, clean_band) * jnp.abs(best))
+    return jnp.argmax(jnp.where(jnp.where(jnp.any(clean), clean, ok), reward, -jnp.inf))
 
 
 def goals_missed(abs_traj: AbsTrajectory, task: Task, reach: float) -> Any:
@@ -234,7 +242,7 @@ class Planner:
             missed = (jax.vmap(lambda ab: goals_missed(ab, task, sp.select_reach))(pick(abss, jnp.arange(K)))
                       if sp.select_reach > 0 else None)
             best_k = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
-                                     sp.select_band, missed)
+                                     sp.select_band, missed, sp.select_clean_band)
             best_v = pick(comp_v, best_k)
         else:
             best_k = jnp.argmax(comp_reward)

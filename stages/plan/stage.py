@@ -103,8 +103,9 @@ def default_config() -> dict[str, Any]:
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
         # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|,
         # then the fewest goals missed by more than ``reach`` m (0 = not counted; 0.1 is two thirds of
-        # the default goals.reach_tolerance, the rest left to the tracking), then the reward
-        "select": {"rule": "feasible", "band": 0.25, "reach": 0.1},
+        # the default goals.reach_tolerance, the rest left to the tracking), then the reward; before
+        # that, a clean plan (no violation, every goal reached) within clean_band x |best| wins
+        "select": {"rule": "feasible", "band": 0.25, "reach": 0.1, "clean_band": 0.5},
         # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
         # them share one compiled planner
         "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
@@ -158,6 +159,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
     require(isinstance(se["reach"], (int, float)) and not isinstance(se["reach"], bool) and 0 <= se["reach"] < math.inf,
             f"select.reach must be a distance >= 0 in m (0: goals not counted), got {se['reach']!r}")
+    require(isinstance(se["clean_band"], (int, float)) and 0 <= se["clean_band"] <= 1,
+            f"select.clean_band must be in [0, 1], got {se['clean_band']!r}")
     po = cfg["polish"]
     require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
             and isinstance(po["components"], int) and po["components"] >= 0
@@ -229,6 +232,7 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         select=str(cfg["select"]["rule"]),
         select_band=float(cfg["select"]["band"]),
         select_reach=float(cfg["select"]["reach"]),
+        select_clean_band=float(cfg["select"]["clean_band"]),
     )
 
 
