@@ -129,6 +129,22 @@ def _describe(data: Any) -> str:
 #: libyaml's safe loader where PyYAML has it (50x faster on a large file), else the Python one
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
+#: a number in exponent form without a dot ("1e-3"), which YAML 1.1 (PyYAML) reads as a string, YAML 1.2
+#: and JSON as a number
+_EXP_NUMBER = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
+
+
+def _yaml12_numbers(data: Any) -> Any:
+    """``data`` with every string like 1e-3 read as the number it is (lists and mappings recursively)."""
+    if isinstance(data, str):
+        return float(data) if _EXP_NUMBER.fullmatch(data) else data
+    if isinstance(data, Mapping):
+        return {k: _yaml12_numbers(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_yaml12_numbers(v) for v in data]
+    return data
+
+
 #: characters no config or scenario key has; a top-level key with one means the file is something else
 #: (a line of /etc/passwd parses as a YAML key) and is not quoted back
 _NOT_IN_KEYS = frozenset(":$=\t\r\n\\")
@@ -161,6 +177,8 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
         raise UsageError(f"{what} {p} is not valid {fmt} ({type(exc).__name__})") from exc
     if data is None:
         return None
+    if not is_json:
+        data = _yaml12_numbers(data)
     if not isinstance(data, Mapping):
         raise UsageError(f"{what} {p} must hold a {fmt} mapping of keys (`key: value` lines), but it holds "
                          f"{_describe(data)}; check the path")
@@ -190,7 +208,7 @@ def parse_set(pairs: Iterable[str] | None) -> Config:
         if not key or any(not part for part in key.split(".")):
             raise UsageError(f"--set takes KEY=VALUE with KEY like section.name, got {clip(pair)}")
         try:
-            value = yaml.safe_load(raw) if raw.strip() else ""
+            value = _yaml12_numbers(yaml.safe_load(raw)) if raw.strip() else ""
         except yaml.YAMLError as exc:
             raise UsageError(f"--set {clip(key)}: cannot parse value {clip(raw)} ({_yaml_error(exc)})") from exc
         if isinstance(value, str) and value.lower() in {"nan", "+nan", "-nan", "inf", "+inf", "-inf", ".nan", ".inf"}:

@@ -35,6 +35,11 @@ def test_parse_set_and_resolve(tmp_path):
     f.write_text("lr: 0.5\nsub:\n  a: 2\n")
     cfg = config.resolve(DEFAULTS, config_file=f, sets=["sub.b=[3, 4]", "name=hello"], options={"epochs": 3, "lr": None})
     assert cfg["lr"] == 0.5 and cfg["sub"] == {"a": 2.0, "b": [3, 4]} and cfg["name"] == "hello" and cfg["epochs"] == 3
+    # 1e-3 is a number (YAML 1.2, JSON), though PyYAML's YAML 1.1 reads it as a string
+    f.write_text("lr: 1e-3\nsub:\n  b: [2E+1, 1e3x]\nname: 5e-1\n")
+    assert config.load_file(f) == {"lr": 0.001, "sub": {"b": [20.0, "1e3x"]}, "name": 0.5}
+    assert config.parse_set(["lr=-1e-9", "sub.b=[1e2, 3]", "name=1e"]) == {"lr": -1e-9, "sub": {"b": [100.0, 3]}, "name": "1e"}
+    assert config.resolve(DEFAULTS, sets=["lr=2.5e-4"])["lr"] == 2.5e-4
     with pytest.raises(UsageError, match="KEY=VALUE"):
         config.parse_set(["novalue"])
     with pytest.raises(UsageError, match="finite"):

@@ -86,10 +86,10 @@ def test_polish_only_terms_act_in_the_polish_and_not_in_the_gmmvi_run(ar_model):
     start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
     key = jax.random.PRNGKey(3)
 
-    def plan(weight, only):
+    def plan(weight, only, more=()):
         cfg = stage.resolve_config(sc, "autoregressive", options=opts, sets=[
             f"weights.step_obs_margin_feet={weight}", "tolerances.step_obs_margin=0.5", "polish.steps=5", "polish.only_steps=5",
-            f"polish.only_terms=[{', '.join(only)}]"])
+            f"polish.only_terms=[{', '.join(only)}]", *more])
         T = stage.horizon_steps(cfg)
         planner = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
         task = build_task(sc, cfg, T)
@@ -109,6 +109,14 @@ def test_polish_only_terms_act_in_the_polish_and_not_in_the_gmmvi_run(ar_model):
     assert float(value) == pytest.approx(float(only.best_reward), rel=1e-4)
     assert float(only.best_terms["step_obs_margin_feet"]) < 0.0  # the 0.5 m margin reaches the standing feet
     assert not np.array_equal(only.best_z, off.best_z)  # the second polish stage moved the plan
+    # then the fine stage (polish.fine_steps at fine_lr) moves it on from there; at a vanishing
+    # learning rate it stays where the second stage left it
+    assert planner.spec.polish_fine_steps == 400 and planner.spec.polish_fine_lr == pytest.approx(0.02)
+    second = plan(1e5, ["step_obs_margin_feet"], ["polish.fine_steps=0"])[0]
+    still = plan(1e5, ["step_obs_margin_feet"], ["polish.fine_steps=5", "polish.fine_lr=1e-9"])[0]
+    fine = plan(1e5, ["step_obs_margin_feet"], ["polish.fine_steps=5"])[0]
+    np.testing.assert_allclose(still.best_z, second.best_z, atol=1e-6)
+    assert np.abs(fine.best_z - second.best_z).max() > 1e-4 and float(fine.best_reward) >= float(second.best_reward)
     # a scene without holes plans exactly as without the term (no second stage: it would be 0 there)
     sc = load_scenario("wall_gap")
     a, b = plan(0.0, []), plan(1e5, ["step_obs_margin_feet"])
@@ -303,7 +311,9 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     (["select.band=2"], "select.band must be in [0, 1]"),
     (["select.clean_band=-1"], "select.clean_band must be in [0, 1]"),
     (["polish.only_terms=[goal_pos_nowhere]"], "polish.only_terms must be a list of reward names"),
-    (["polish.only_steps=-1"], "polish"),
+    (["polish.only_steps=-1"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
+    (["polish.fine_steps=1.5"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
+    (["polish.fine_lr=0"], "polish.lr and fine_lr > 0"),
     (["tolerances.step_obs_margin=0"], "tolerances.step_obs_margin must be > 0 m"),
 ])
 def test_plan_config_checks_are_one_line_usage_errors(sets, msg):

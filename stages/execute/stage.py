@@ -209,7 +209,7 @@ def resolve_config(sc: Scenario, *, mode: str | None = None, config_file: str | 
     if cfg["mode"] == "mpc":
         plan_opts = {"horizon_s": cfg["mpc"]["horizon_s"], "iterations": cfg["mpc"]["iterations"],
                      "polish": {"steps": cfg["mpc"]["polish_steps"], "lr": cfg["mpc"]["polish_lr"],
-                                "only_steps": cfg["mpc"]["polish_steps"]},
+                                "only_steps": cfg["mpc"]["polish_steps"], "fine_steps": 0},
                      "goal_distance": {"rise_gain": cfg["mpc"]["rise_gain"]}, "select": {"rule": cfg["mpc"]["select"]}}
     pcfg = merge(plan_stage.default_config(), plan_stage.scenario_overrides(sc, kind))
     for part in (pl_file, pl_set, pl_opt, plan_opts, {"seed": cfg["seed"]}):

@@ -74,6 +74,11 @@ class PlannerSpec:
     # from there; they refine the plan found without changing where it goes (no polish: they are off)
     polish_only: tuple[str, ...] = ()
     polish_only_steps: int = 0
+    # then ``polish_fine_steps`` more at ``polish_fine_lr`` (a fresh Adam, full reward; only where the
+    # second stage runs): at polish_lr Adam moves every latent dimension ~0.1 a step and stops finding
+    # better points within a few hundred steps, while a foot 2 cm inside a hole needs a finer move
+    polish_fine_steps: int = 0
+    polish_fine_lr: float = 0.02
     # which component's best sample is the plan (ours; "reward": Algorithm 2 line 9, the highest reward):
     # "feasible" takes, among the components within ``select_band`` x |best reward| of the best, the one
     # with the fewest exact violation steps (obstacles + feet down in holes), then the fewest goals
@@ -230,6 +235,8 @@ class Planner:
                 r_top = jax.vmap(lambda z: ld(z)[0])(z_top)
                 if sp.polish_only_steps > 0:
                     z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_only_steps, sp.polish_lr)
+                if sp.polish_fine_steps > 0:
+                    z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_fine_steps, sp.polish_fine_lr)
                 rest = jnp.argsort(-comp_reward)[m:]  # unpolished components: their full-reward values too
                 comp_reward = comp_reward.at[rest].set(jax.vmap(lambda z: ld(z)[0])(comp_z[rest]))
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)

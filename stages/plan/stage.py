@@ -98,8 +98,11 @@ def default_config() -> dict[str, Any]:
         # (examples/scenarios/README.md: Wall Gap plans that ended short; 200 steps left 0.15-0.22 m on
         # the tuning seeds). MPC sets its own (mpc.polish_*)
         # only_terms: reward terms left out of the GMMVI run and the first ``steps``, then added for
-        # ``only_steps`` more (stages.plan.rewards.r_step_obs_margin_feet says why)
-        "polish": {"steps": 800, "lr": 0.1, "components": 0, "only_terms": ["step_obs_margin_feet"], "only_steps": 400},
+        # ``only_steps`` more (stages.plan.rewards.r_step_obs_margin_feet says why), then ``fine_steps``
+        # at ``fine_lr`` (where the second stage runs): from the second stage's end, Adam at 0.1 found no
+        # better point in 1 600 more steps, at 0.02 it moved feet out of holes (examples/scenarios/README.md)
+        "polish": {"steps": 800, "lr": 0.1, "components": 0, "only_terms": ["step_obs_margin_feet"], "only_steps": 400,
+                   "fine_steps": 400, "fine_lr": 0.02},
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
         # Algorithm 2 line 9; "feasible": the fewest exact violation steps among those within band x |best|,
         # then the fewest goals missed by more than ``reach`` m (0 = not counted; 0.1 is two thirds of
@@ -162,10 +165,11 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(se["clean_band"], (int, float)) and 0 <= se["clean_band"] <= 1,
             f"select.clean_band must be in [0, 1], got {se['clean_band']!r}")
     po = cfg["polish"]
-    require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0
+    require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0 and po["fine_lr"] > 0
             and isinstance(po["components"], int) and po["components"] >= 0
-            and isinstance(po["only_steps"], int) and po["only_steps"] >= 0,
-            "polish.steps, polish.only_steps and polish.components must be integers >= 0 and polish.lr > 0")
+            and isinstance(po["only_steps"], int) and po["only_steps"] >= 0
+            and isinstance(po["fine_steps"], int) and po["fine_steps"] >= 0,
+            "polish.steps, only_steps, fine_steps and components must be integers >= 0, polish.lr and fine_lr > 0")
     only = po["only_terms"]
     bad = [t for t in only if t not in REWARD_NAMES] if isinstance(only, list) else [only]
     require(not bad, f"polish.only_terms must be a list of reward names, got {bad[:1]}; known: {', '.join(REWARD_NAMES)}")
@@ -229,6 +233,8 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
         polish_components=int(cfg["polish"]["components"]),
         polish_only=tuple(str(t) for t in cfg["polish"]["only_terms"]),
         polish_only_steps=int(cfg["polish"]["only_steps"]),
+        polish_fine_steps=int(cfg["polish"]["fine_steps"]),
+        polish_fine_lr=float(cfg["polish"]["fine_lr"]),
         select=str(cfg["select"]["rule"]),
         select_band=float(cfg["select"]["band"]),
         select_reach=float(cfg["select"]["reach"]),
