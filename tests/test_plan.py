@@ -312,7 +312,8 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     (["select.clean_band=-1"], "select.clean_band must be in [0, 1]"),
     (["polish.only_terms=[goal_pos_nowhere]"], "polish.only_terms must be a list of reward names"),
     (["polish.only_steps=-1"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
-    (["polish.fine_steps=1.5"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
+    (["polish.fine_steps=1.5"], "'polish.fine_steps' must be an integer"),
+    (["polish.fine_steps=-3"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
     (["polish.fine_lr=0"], "polish.lr and fine_lr > 0"),
     (["tolerances.step_obs_margin=0"], "tolerances.step_obs_margin must be > 0 m"),
 ])
