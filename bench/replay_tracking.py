@@ -43,6 +43,7 @@ def main() -> int:
     ap.add_argument("--plans", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--variant", action="append", required=True, help="LABEL=KEY=VALUE[,KEY=VALUE...] (--set of execute)")
+    ap.add_argument("--per-run", action="store_true", help="after each row, one line per run: seed and its failures")
     args = ap.parse_args()
     pairs = [(s, args.plans / f"{s.stem}.h5") for s in sorted(args.scenes.glob("*.yaml"))]
     pairs = [(s, p) for s, p in pairs if p.exists()]
@@ -54,7 +55,7 @@ def main() -> int:
     print("| --- | --- | --- | --- | --- | --- |")
     for spec in args.variant:
         label, _, sets = spec.partition("=")
-        ok, cells, errs = 0, [], []
+        ok, cells, errs, runs = 0, [], [], []
         for scene, plan in pairs:
             seed = int(re.findall(r"\d+", scene.stem)[-1])
             out = args.out / f"{scene.stem}-{re.sub(r'[^A-Za-z0-9]+', '_', label)}.h5"
@@ -68,7 +69,9 @@ def main() -> int:
                 return 1
             m = json.loads(res.stdout)
             m = m.get("metrics", m)
-            ok += not failures(m, "open_loop", load_scenario(scene).reach_tolerance)
+            why = failures(m, "open_loop", load_scenario(scene).reach_tolerance)
+            ok += not why
+            runs.append(f"  {scene.stem}: {'; '.join(why) if why else 'success'}")
             ref = m.get("reference_hole_steps") or 0
             cells.append(f"{m['step_obstacle_contacts']}" + (f" ({ref})" if ref else ""))
             errs.append(touchdown_errors(out))
@@ -76,6 +79,8 @@ def main() -> int:
         names = f"{pairs[0][0].stem} .. {pairs[-1][0].stem}" if len(pairs) > 1 else pairs[0][0].stem
         print(f"| {names} | {label} | {ok}/{len(pairs)} | {', '.join(cells)} | {100 * np.sqrt(np.mean(e ** 2)):.1f} / "
               f"{100 * np.percentile(e, 95):.1f} cm | {100 * np.mean(e > 0.04):.1f} % of {len(e)} |", flush=True)
+        if args.per_run:
+            print("\n".join(runs), flush=True)
     return 0
 
 
