@@ -58,7 +58,7 @@ def main() -> int:
     def show(tag, z, r):
         v, end = report(z)
         err = np.linalg.norm(np.asarray(end) - goal, axis=-1)
-        print(tag, " ".join(f"[r{float(a):.0f} v{int(b)} d{c:.2f}]" for a, b, c in zip(r, v, err)), flush=True)
+        print(tag, " ".join(f"[r{float(a):.0f} v{int(b)} d{c:.2f}]" for a, b, c in zip(r, v, err, strict=True)), flush=True)
 
     value = lambda zz: planner.log_density(s32, t32, zz)[0]
     show("stored", z, r)

@@ -18,8 +18,8 @@ from stages.plan.planner import Planner, build_task, goals_missed, select_feasib
 from stages.plan.rewards import total_reward, violations
 from stages.plan.scenario import load_scenario, parse_scenario
 from stages.plan.start import make_start
-from stages.robot.representation import AbsTrajectory
 from stages.plan.testing import untrained_model, write_untrained_vae
+from stages.robot.representation import AbsTrajectory
 
 JSON_KEYS = ("scenario", "vae", "horizon_s", "iterations", "plan_seconds", "iterations_per_second", "best_reward",
              "goal_error_m", "obstacle_violation_steps", "step_obstacle_violation_steps", "start_mismatch",
@@ -285,7 +285,7 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     from types import SimpleNamespace
 
     from stages.plan.rewards import REWARD_NAMES
-    from stages.plan.scenario import load_scenario, parse_scenario
+    from stages.plan.scenario import load_scenario
     from stages.plan.stage import default_config, plan_metrics
     from stages.robot.representation import AbsTrajectory
 
