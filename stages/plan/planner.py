@@ -229,24 +229,25 @@ class Planner:
         comp_reward = vals[jnp.arange(K), comp_idx]
         if sp.polish_steps > 0:
             m = K if sp.polish_components <= 0 else min(int(sp.polish_components), K)
-            top = jnp.argsort(-comp_reward)[:m]
+            order = jnp.argsort(-comp_reward)
+            top, rest = order[:m], order[m:]
+            full = lambda z: ld(z)[0]
             z_top, r_top = polish(lambda z: ld_fit(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
             if only:  # then on the full reward, the polish-only terms included
-                r_top = jax.vmap(lambda z: ld(z)[0])(z_top)
-                if sp.polish_only_steps > 0:
-                    z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_only_steps, sp.polish_lr)
-                if sp.polish_fine_steps > 0:
-                    z_top, r_top = polish(lambda z: ld(z)[0], z_top, r_top, sp.polish_fine_steps, sp.polish_fine_lr)
-                rest = jnp.argsort(-comp_reward)[m:]  # unpolished components: their full-reward values too
-                comp_reward = comp_reward.at[rest].set(jax.vmap(lambda z: ld(z)[0])(comp_z[rest]))
+                r_top = jax.vmap(full)(z_top)
+                for steps, lr in ((sp.polish_only_steps, sp.polish_lr), (sp.polish_fine_steps, sp.polish_fine_lr)):
+                    if steps > 0:
+                        z_top, r_top = polish(full, z_top, r_top, steps, lr)
+                comp_reward = comp_reward.at[rest].set(jax.vmap(full)(comp_z[rest]))  # the unpolished ones too
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
         pick = lambda tree, idx: jax.tree.map(lambda a: a[idx], tree)
+        comp_abs = pick(abss, jnp.arange(K))
         violations_of = lambda rel, ab: violations(Decoded(rel=rel, abs=ab, latents=None, aux={}), task)
         if sp.select == "feasible":
-            comp_v = jax.vmap(violations_of)(rels[:K], pick(abss, jnp.arange(K)))
-            missed = (jax.vmap(lambda ab: goals_missed(ab, task, sp.select_reach))(pick(abss, jnp.arange(K)))
+            comp_v = jax.vmap(violations_of)(rels[:K], comp_abs)
+            missed = (jax.vmap(lambda ab: goals_missed(ab, task, sp.select_reach))(comp_abs)
                       if sp.select_reach > 0 else None)
             best_k = select_feasible(comp_reward, comp_v["obstacle_violation_steps"] + comp_v["step_obstacle_violation_steps"],
                                      sp.select_band, missed, sp.select_clean_band)
@@ -258,7 +259,7 @@ class Planner:
         best_terms = (ld(comp_z[best_k])[1] if sp.polish_steps > 0
                       else jax.tree.map(lambda a: a[best_k, comp_idx[best_k]], terms))
         return PlanResult(comp_z[best_k], comp_reward[best_k], best_terms, rels[best_k], pick(abss, best_k),
-                          best_v, comp_z, comp_reward, pick(abss, jnp.arange(K)),
+                          best_v, comp_z, comp_reward, comp_abs,
                           pick(abss, jnp.arange(K, K + sp.plot_samples)), gmm, trace)
 
     # -- calling ------------------------------------------------------------------------------

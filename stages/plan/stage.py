@@ -160,7 +160,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     se = cfg["select"]
     require(se["rule"] in SELECT_RULES, f"select.rule must be one of {', '.join(SELECT_RULES)}, got {se['rule']!r}")
     require(isinstance(se["band"], (int, float)) and 0 <= se["band"] <= 1, f"select.band must be in [0, 1], got {se['band']!r}")
-    require(isinstance(se["reach"], (int, float)) and not isinstance(se["reach"], bool) and 0 <= se["reach"] < math.inf,
+    require(isinstance(se["reach"], (int, float)) and se["reach"] >= 0,
             f"select.reach must be a distance >= 0 in m (0: goals not counted), got {se['reach']!r}")
     require(isinstance(se["clean_band"], (int, float)) and 0 <= se["clean_band"] <= 1,
             f"select.clean_band must be in [0, 1], got {se['clean_band']!r}")
