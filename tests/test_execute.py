@@ -322,6 +322,12 @@ def test_execute_config_routes_keys_and_honours_the_scenario_mpc_section(tmp_pat
     for bad in ("tracking.xy_err_gain=-1", "tracking.xy_err_gain=nan", "tracking.xy_err_gain=inf"):
         with pytest.raises(UsageError, match="tracking.xy_err_gain"):
             stage.resolve_config(sc, mode="open_loop", sets=[bad])
+    # sizes that cannot fit in memory are refused before anything is built
+    for bad, key in (("mpc.horizon_s=100", "mpc.horizon_s"), ("duration_s=1e12", "duration_s"),
+                     ("mpc.horizon_s=0", "mpc.horizon_s")):
+        with pytest.raises(UsageError, match=key) as e:
+            stage.resolve_config(sc, mode="mpc", sets=[bad])
+        assert "\n" not in str(e.value)
 
 
 def test_a_one_goal_sequence_counts_as_visited_when_reached():

@@ -316,6 +316,8 @@ def test_plan_metrics_mid_goal_at_half_time_and_closest_approach():
     (["polish.fine_steps=-3"], "polish.steps, only_steps, fine_steps and components must be integers >= 0"),
     (["polish.fine_lr=0"], "polish.lr and fine_lr > 0"),
     (["tolerances.step_obs_margin=0"], "tolerances.step_obs_margin must be > 0 m"),
+    (["horizon_s=1e9"], "horizon_s must be in (0, 60] s"),
+    (["horizon_s=-1"], "horizon_s must be in (0, 60] s"),
 ])
 def test_plan_config_checks_are_one_line_usage_errors(sets, msg):
     from stages.errors import UsageError

@@ -86,6 +86,10 @@ MODES = ("open_loop", "mpc")
 #: tracking.xy_err_gain default (see the module docstring): 0 = auto, which resolves to XY_ERR_GAIN_HOLES for
 #: open-loop runs in scenes with holes and to 1 (as in training) otherwise
 XY_ERR_GAIN = 0.0
+#: the longest run (s) --duration takes: the log holds every 50 Hz step in memory until the artifact is
+#: written (an hour is 180 000 steps; the thesis's MPC runs are 45 s)
+MAX_DURATION_S = 3600.0
+MAX_HORIZON_S = plan_stage.MAX_HORIZON_S
 XY_ERR_GAIN_HOLES = 3.0
 DELAY_MODES = ("fixed", "auto", "realtime")
 #: the --vae of MPC runs when neither the config nor the scenario names one
@@ -143,7 +147,8 @@ def split_overrides(d: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def check_config(cfg: dict[str, Any]) -> None:
     require(cfg["mode"] in MODES, f"mode must be one of {', '.join(MODES)}, got {cfg['mode']!r}")
-    require(cfg["duration_s"] >= 0, f"duration_s (--duration) must be >= 0 s, got {cfg['duration_s']}")
+    require(0 <= cfg["duration_s"] <= MAX_DURATION_S,
+            f"duration_s (--duration) must be in [0, {MAX_DURATION_S:g}] s, got {cfg['duration_s']}")
     require(cfg["seed"] >= 0, f"seed must be >= 0, got {cfg['seed']}")
     fh = cfg["footholds"]
     require(fh["clearance"] >= 0 and fh["max_shift"] >= 0,
@@ -153,7 +158,7 @@ def check_config(cfg: dict[str, Any]) -> None:
             f"tracking.xy_err_gain must be a finite number >= 0 (1: as in training, 0: auto), got {g!r}")
     parse_start(cfg["start"])
     m = cfg["mpc"]
-    require(m["horizon_s"] > 0, f"mpc.horizon_s must be > 0, got {m['horizon_s']}")
+    require(0 < m["horizon_s"] <= MAX_HORIZON_S, f"mpc.horizon_s must be in (0, {MAX_HORIZON_S:g}] s, got {m['horizon_s']}")
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
     require(m["iterations"] >= 1 and m["replan_iterations"] >= 0,
             "mpc.iterations must be >= 1 and mpc.replan_iterations >= 0 (0: as iterations)")

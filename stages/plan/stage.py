@@ -54,6 +54,9 @@ from stages.robot.rotations import rpy_to_matrix, wrap_angle
 from stages.vae.api import StartState
 
 ETA_SEARCH = ("auto", "while", "unrolled", "parallel")
+#: the longest planning horizon (s) a config may ask for: every step of every sample is decoded and scored
+#: in memory (the thesis plans 4-6 s; 60 s are 3 000 steps at 50 Hz)
+MAX_HORIZON_S = 60.0
 
 
 #: the one source of the planner's defaults: the settings dataclasses (Tables A.10-A.13)
@@ -140,7 +143,8 @@ def resolve_config(sc: Scenario, kind: str, *, config_file=None, sets=None, opti
 
 
 def check_config(cfg: dict[str, Any]) -> None:
-    require(cfg["horizon_s"] > 0, f"horizon_s must be > 0 s, got {cfg['horizon_s']}")
+    require(0 < cfg["horizon_s"] <= MAX_HORIZON_S,
+            f"horizon_s must be in (0, {MAX_HORIZON_S:g}] s (the thesis plans 4-6 s), got {cfg['horizon_s']}")
     for k, lo in (("iterations", 1), ("components", 1), ("samples", 2)):
         require(isinstance(cfg[k], int) and cfg[k] >= lo, f"{k} must be an integer >= {lo}, got {cfg[k]!r}")
     g = cfg["gmmvi"]
