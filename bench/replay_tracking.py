@@ -11,6 +11,9 @@ feet's touchdown error against the reference (first contact step of every stance
 
   python bench/replay_tracking.py --scenes S --plans P --out runs/replay \\
       --variant "gain 1=tracking.xy_err_gain=1" --variant "gain 3=tracking.xy_err_gain=3"
+
+A variant's ``policy=PATH`` tracks with another policy artifact (e.g. one fine-tuned on planned references,
+``gmmloco train-policy --resume artifacts/policy.h5 --references DIR``).
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ def main() -> int:
     ap.add_argument("--scenes", type=Path, required=True)
     ap.add_argument("--plans", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--variant", action="append", required=True, help="LABEL=KEY=VALUE[,KEY=VALUE...] (--set of execute)")
+    ap.add_argument("--variant", action="append", required=True, help="LABEL=KEY=VALUE[,KEY=VALUE...] (--set of execute; policy=PATH: execute --policy PATH)")
     ap.add_argument("--per-run", action="store_true", help="after each row, one line per run: seed and its failures")
     args = ap.parse_args()
     pairs = [(s, args.plans / f"{s.stem}.h5") for s in sorted(args.scenes.glob("*.yaml"))]
@@ -62,7 +65,8 @@ def main() -> int:
             cmd = [sys.executable, "-m", "gmmloco_cli", "execute", "--scenario", str(scene), "--plan", str(plan),
                    "--seed", str(seed), "--out", str(out), "--force", "--json"]
             for kv in filter(None, sets.split(",")):
-                cmd += ["--set", kv]
+                key, _, value = kv.partition("=")
+                cmd += ["--policy", value] if key == "policy" else ["--set", kv]
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode:
                 print(f"{scene.name}: execute failed: {res.stderr.strip().splitlines()[-1:]}", file=sys.stderr)

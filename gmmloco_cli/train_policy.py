@@ -18,6 +18,9 @@ def train_policy(
     config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding the default config."),
     sets: list[str] | None = typer.Option(None, "--set", help="Override one config key, e.g. --set ppo.learning_rate=1e-4."),
     resume: Path | None = typer.Option(None, "--resume", help="Continue from this policy artifact (its config is the base)."),
+    references: list[Path] | None = typer.Option(
+        None, "--references", help="Also train on planned trajectories: rollout artifacts (execute, eval --rollouts) or "
+        "plan artifacts, files or folders; they make dataset.planned_share of the references. With --resume: fine-tuning."),
     time_limit: float | None = typer.Option(None, "--time-limit", help="Stop after the first evaluation past this many seconds."),
     plot: Path | None = typer.Option(None, "--plot", help="Training-curve PNG (OUT stem + _curves.png); skipped without matplotlib."),
     force: bool = typer.Option(False, "--force", help="Overwrite --out if it exists."),
@@ -30,7 +33,7 @@ def train_policy(
     from stages import config as C
     from stages.errors import UsageError
     from stages.policy import config as PC
-    from stages.policy import reference, store, train
+    from stages.policy import planned, reference, store, train
 
     C.check_option("--time-limit", time_limit, "> 0")
     C.check_option("--timesteps", timesteps, ">= 1")
@@ -58,15 +61,26 @@ def train_policy(
     hold(artifact.output_lock(out, png))
     resume_sha = artifact.sha256_file(resume) if resume is not None else None
 
-    bank, names = reference.load_bank(dataset, cfg["dataset"]["split"], cfg["dataset"]["max_trajectories"])
-    log(f"train-policy: {len(names)} references ({cfg['dataset']['split']}), {cfg['ppo']['num_envs']} envs, "
+    ds = cfg["dataset"]
+    refs, names = reference.load_references(dataset, ds["split"], ds["max_trajectories"])
+    what = f"{len(names)} references ({ds['split']})"
+    ref_inputs: dict[str, Path] = {}
+    if references:
+        files = planned.expand(references)
+        planned_refs, planned_names = planned.load_planned(files, ds["chunk_steps"], cfg["env"]["min_episode_steps"])
+        k = planned.repeats(len(refs), len(planned_refs), ds["planned_share"])
+        what += f" + {len(planned_refs)} planned pieces from {len(files)} artifact(s), each {k} times"
+        refs, names = planned.mix(refs, planned_refs, ds["planned_share"]), names + planned_names * k
+        ref_inputs = {f"references/{i}": f for i, f in enumerate(files)}
+    bank = reference.stack(refs)
+    log(f"train-policy: {what}, {cfg['ppo']['num_envs']} envs, "
         f"{cfg['ppo']['num_timesteps']:,} env steps" + (f", resuming {resume} at {resumed.env_steps:,}" if resumed else ""))
 
     def save(output: train.TrainOutput) -> None:
         if resume_sha is not None:
             output.metrics["resumed_from_sha256"] = resume_sha
         output.metrics["references"] = len(names)
-        store.save_policy(out, output, inputs={"dataset": dataset}, force=True)
+        store.save_policy(out, output, inputs={"dataset": dataset, **ref_inputs}, force=True)
 
     start = resumed.env_steps if resumed else 0
     with progress() as prog:

@@ -54,6 +54,10 @@ _DEFAULTS: dict[str, Any] = {
     "dataset": {
         "split": "train",  # mask of the dataset whose trajectories are training references
         "max_trajectories": 0,  # 0: all of the split
+        # train-policy --references (planned trajectories, stages.policy.planned): their pieces are repeated
+        # to make this share of the bank's references; pieces are cut at jumps and to at most chunk_steps
+        "planned_share": 0.5,
+        "chunk_steps": 300,
     },
     "env": {
         "ctrl_dt": 0.02,
@@ -147,6 +151,11 @@ def validate(cfg: dict[str, Any]) -> dict[str, Any]:
     require(env["matmul_precision"] in ("default", "high", "highest"),
             f"env.matmul_precision must be default, high or highest, got {env['matmul_precision']!r}")
     require(env["collisions"] in ("floor", "all"), f"env.collisions must be floor or all, got {env['collisions']!r}")
+    ds = cfg["dataset"]
+    require(0.0 < ds["planned_share"] < 1.0, f"dataset.planned_share must be in (0, 1), got {ds['planned_share']}")
+    require(isinstance(ds["chunk_steps"], int) and ds["chunk_steps"] >= env["min_episode_steps"],
+            f"dataset.chunk_steps must be an integer >= env.min_episode_steps ({env['min_episode_steps']}), "
+            f"got {ds['chunk_steps']!r}")
     require(env["episode_length"] >= 2, "env.episode_length must be >= 2 steps")
     require(env["min_episode_steps"] >= 1, "env.min_episode_steps must be >= 1")
     require(env["lookahead"] >= 1, "env.lookahead must be >= 1")

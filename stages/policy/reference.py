@@ -197,15 +197,20 @@ def as_bank(ref: Reference) -> Reference:
     return jax.tree.map(lambda x: np.asarray(x)[None], ref)
 
 
-def load_bank(path: str | Path, split: str = "train", max_trajectories: int = 0) -> tuple[Reference, list[str]]:
-    """The references of a dataset split as a bank, and their names."""
+def load_references(path: str | Path, split: str = "train", max_trajectories: int = 0) -> tuple[list[Reference], list[str]]:
+    """The references of a dataset split, one per trajectory, and their names."""
     with open_dataset(path) as ds:
         names = ds.names(split)
         if max_trajectories:
             names = names[:max_trajectories]
         if not names:
             raise ArtifactError(f"{path} has no trajectories in split {split!r}")
-        refs = [from_dataset(ds.load(n), ds.dt) for n in names]
+        return [from_dataset(ds.load(n), ds.dt) for n in names], names
+
+
+def load_bank(path: str | Path, split: str = "train", max_trajectories: int = 0) -> tuple[Reference, list[str]]:
+    """The references of a dataset split as a bank, and their names."""
+    refs, names = load_references(path, split, max_trajectories)
     return stack(refs), names
 
 
