@@ -36,6 +36,7 @@ for r in "${refs[@]}"; do
   timeout "$left" python3 -m gmmloco_cli eval --scenario $r --workers 16 --rollouts "/tmp/ref/$name" \
     --out "/tmp/logs/eval-$name.h5" --json > "/tmp/logs/eval-$name.json" 2> "/tmp/logs/eval-$name.log"
   echo "$r: rc $? at $((SECONDS - t0)) s, $(ls /tmp/ref/$name 2>/dev/null | wc -l) rollouts" | tee -a "$out/log.txt"
+  pkill -f multiprocessing.spawn 2>/dev/null; sleep 1  # the workers of an eval cut by its timeout
 done
 tar -czf "$out/ref-evals.tgz" -C /tmp/logs .
 
