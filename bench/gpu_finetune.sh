@@ -12,7 +12,7 @@
 #    policy's success on them), logs.tgz, log.txt.
 # The held-out comparison runs on the CPU afterwards: bench/replay_tracking.py --variant "ft=policy=policy-ft.h5"
 # on saved held-out plans. Needs .whl/ (mujoco, mujoco-core, mujoco-mjx, brax, jaxopt, ml-collections, trimesh,
-# glfw; see bench/gpu_session.sh) and .go2/, both carried.
+# glfw; made by bench/gpu_wheels.sh) and .go2/, both carried.
 set -uo pipefail
 ref_budget=${1:-200}
 limit=${2:-180}
