@@ -8,7 +8,7 @@ set -uo pipefail
 jobs=${1:?usage: gpu_eval.sh JOBS_FILE}
 out=${OUT:-/tmp/out}
 mkdir -p "$out" runs
-wheels=.whlx; [ -d .whl ] && wheels=.whl  # .whl (gpu_finetune.sh's set) holds .whlx's wheels too
+wheels=.whlx; [ -d .whl ] && wheels=.whl  # .whl (bench/gpu_wheels.sh) holds .whlx's wheels too
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site $wheels/*.whl \
   || { echo "wheel install failed" >&2; exit 1; }
 export PYTHONPATH=$PWD:/tmp/site PYTHONUNBUFFERED=1 JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache MUJOCO_GL=egl

@@ -6,15 +6,24 @@
 #   bash bench/gpu_session.sh resume POLICY_LIMIT_S                # policy continues (+ BENCH_S / PLAN_S benchmarks)
 #   bash bench/gpu_session.sh execute BUDGET_S                     # MPC runs of the 4.4 scenarios (+ PLAN_S)
 #   bash bench/gpu_session.sh sweep BUDGET_S FILE [PARALLEL]       # one `execute --mpc` per line of FILE
+#   bash bench/gpu_session.sh finetune POLICY_LIMIT_S [REF_BUDGET_S]  # shipped policy on planned references
+#
+# finetune (issue 17, thesis 4.4 / 5): `gmmloco eval --rollouts` on TUNING seeds only (never the held-out
+# 100-119) of the open-loop hole scenes (both VAEs), random_holes and Wall Gap, one eval after another with 16
+# workers, within REF_BUDGET_S (200) together (a cut eval keeps the rollouts it wrote); then train-policy
+# --resume artifacts/policy.h5 --references at lr FT_LR (1e-4). $OUT gets policy.h5 (the fine-tuned one) and
+# ref-evals.tgz (the shipped policy's tuning evals). Compare on the CPU afterwards on saved held-out plans:
+# bench/replay_tracking.py --variant "ft=policy=policy.h5".
 #
 # Needs .whl/ (mujoco, mujoco-core, mujoco-mjx, brax, jaxopt, ml-collections, trimesh, glfw; the image
-# has flax, optax, orbax, h5py, typer, rich, yaml, matplotlib) and .go2/ (wheels.sh), both carried.
+# has flax, optax, orbax, h5py, typer, rich, yaml, matplotlib; bench/gpu_wheels.sh makes it small enough
+# to travel) and .go2/, both carried.
 # Processes time-slice one GPU, so `policy` gives PPO the GPU alone; in `train` the small VAEs share it
 # (no preallocation). Results go to $OUT as few files (the device returns at most 8): policy.h5 (copied
 # every 20 s while PPO runs, so a cut-off call still returns the last checkpoint), policy-logs.tgz,
 # vae-<variant>.tgz, plan-speed.json/.log, vae-bench.json.
 set -uo pipefail
-phase=${1:?usage: gpu_session.sh policy|train|resume POLICY_LIMIT_S [VAE_BUDGET_S]}
+phase=${1:?usage: gpu_session.sh policy|train|resume|execute|sweep|finetune POLICY_LIMIT_S ...}
 limit=${2:?policy time limit}
 vae_budget=${3:-450}
 out=${OUT:-/tmp/out}
@@ -51,6 +60,24 @@ plan_bench() {  # TIMEOUT_S [plan_speed options...]
   shift
   timeout "$t" python3 bench/plan_speed.py --cases a,b,c "$@" > /tmp/logs/plan-speed.json 2> /tmp/logs/plan-speed.log
   cp /tmp/logs/plan-speed.json /tmp/logs/plan-speed.log "$out/"
+}
+
+make_references() {  # BUDGET_S: eval rollouts of tuning seeds under /tmp/ref
+  local budget=$1 r name left t_ref=$SECONDS
+  mkdir -p /tmp/ref
+  local refs=("step_crosswalk --vae autoregressive --seeds 0-47" "step_checkerboard --vae spline --seeds 0-31"
+              "step_checkerboard --vae autoregressive --seeds 0-23" "step_crosswalk --vae spline --seeds 0-23"
+              "random_holes --seeds 0-31" "wall_gap --vae autoregressive --seeds 0-15")
+  for r in "${refs[@]}"; do
+    left=$((budget - (SECONDS - t_ref)))
+    [ "$left" -lt 20 ] && { echo "reference budget spent before: $r" >&2; break; }
+    name=$(echo "$r" | awk '{print $1 "-" $3}')
+    timeout "$left" python3 -m gmmloco_cli eval --scenario $r --workers 16 --rollouts "/tmp/ref/$name" \
+      --out "/tmp/logs/eval-$name.h5" --json > "/tmp/logs/eval-$name.json" 2> "/tmp/logs/eval-$name.log"
+    echo "$r: rc $? at $((SECONDS - t_begin)) s, $(ls /tmp/ref/$name 2>/dev/null | wc -l) rollouts" >&2
+    pkill -f multiprocessing.spawn 2>/dev/null; sleep 1  # the workers of an eval cut by its timeout
+  done
+  tar -czf "$out/ref-evals.tgz" -C /tmp/logs $(cd /tmp/logs && ls eval-*)
 }
 
 throughput_bench() {  # TIMEOUT_S: raw MJX physics vs env steps/s
@@ -125,7 +152,13 @@ case "$phase" in
     tar -czf "$out/sweep.tgz" -C /tmp/logs sweep
     rc=0
     ;;
-  *) echo "unknown phase $phase (policy, train, resume, execute or sweep)" >&2; exit 2 ;;
+  finetune)
+    make_references "${3:-200}"
+    cp artifacts/policy.h5 runs/policy.h5
+    train_policy 0.8 train-finetune --resume runs/policy.h5 --references /tmp/ref --set "ppo.learning_rate=${FT_LR:-1e-4}" \
+      --set ppo.eval_every=10000000 ${POLICY_ARGS:-}
+    ;;
+  *) echo "unknown phase $phase (policy, train, resume, execute, sweep or finetune)" >&2; exit 2 ;;
 esac
 tar -czf "$out/policy-logs.tgz" -C /tmp logs
 cat /tmp/logs/train-*.json; grep -v -i warp /tmp/logs/train-*.log | tail -6

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The wheel set of bench/gpu_finetune.sh and bench/gpu_session.sh, small enough to travel with the tracked files
+# The wheel set of bench/gpu_session.sh (and gpu_eval.sh), small enough to travel with the tracked files
 # (64 MiB in all; the tracked files are about 48 MiB): mujoco, mujoco-core, glfw, brax, jaxopt, ml-collections,
 # trimesh, and mujoco-mjx without its test_data (6.5 MB of test models). The GPU image has flax, optax, orbax,
 # h5py, typer, rich and yaml. Also packs the Go2 model (.go2/go2.tar.xz). Run from the project root:

@@ -62,15 +62,16 @@ def train_policy(
     resume_sha = artifact.sha256_file(resume) if resume is not None else None
 
     ds = cfg["dataset"]
-    refs, names = reference.load_references(dataset, ds["split"], ds["max_trajectories"])
-    what = f"{len(names)} references ({ds['split']})"
+    refs, _ = reference.load_references(dataset, ds["split"], ds["max_trajectories"])
+    what = f"{len(refs)} references ({ds['split']})"
     ref_inputs: dict[str, Path] = {}
     if references:
         files = planned.expand(references)
-        planned_refs, planned_names = planned.load_planned(files, ds["chunk_steps"], cfg["env"]["min_episode_steps"])
-        k = planned.repeats(len(refs), len(planned_refs), ds["planned_share"])
-        what += f" + {len(planned_refs)} planned pieces from {len(files)} artifact(s), each {k} times"
-        refs, names = planned.mix(refs, planned_refs, ds["planned_share"]), names + planned_names * k
+        planned_refs, _ = planned.load_planned(files, ds["chunk_steps"], cfg["env"]["min_episode_steps"])
+        n = len(refs)
+        refs = planned.mix(refs, planned_refs, ds["planned_share"])
+        what += (f" + {len(planned_refs)} planned pieces from {len(files)} artifact(s), "
+                 f"each {(len(refs) - n) // len(planned_refs)} times")
         ref_inputs = {f"references/{i}": f for i, f in enumerate(files)}
     bank = reference.stack(refs)
     log(f"train-policy: {what}, {cfg['ppo']['num_envs']} envs, "
@@ -79,7 +80,7 @@ def train_policy(
     def save(output: train.TrainOutput) -> None:
         if resume_sha is not None:
             output.metrics["resumed_from_sha256"] = resume_sha
-        output.metrics["references"] = len(names)
+        output.metrics["references"] = len(refs)
         store.save_policy(out, output, inputs={"dataset": dataset, **ref_inputs}, force=True)
 
     start = resumed.env_steps if resumed else 0
@@ -109,7 +110,7 @@ def train_policy(
     emit({
         "out": str(out),
         "plot": str(png) if png else None,
-        "references": len(names),
+        "references": len(refs),
         "env_steps_total": m["env_steps_total"],
         "env_steps_this_run": m["env_steps_this_run"],
         "seconds": round(time.monotonic() - t0, 1),

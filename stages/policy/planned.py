@@ -95,14 +95,14 @@ def load_planned(paths: Sequence[str | Path], chunk_steps: int = 300, min_steps:
     """(references, names) of every piece of every trajectory in ``paths`` (see the module docstring)."""
     if chunk_steps < 2 or min_steps < 2 or min_steps > chunk_steps:
         raise UsageError(f"need 2 <= min_steps ({min_steps}) <= chunk_steps ({chunk_steps})")
-    refs, names = [], []
-    for f in expand(paths):
+    refs, names, files = [], [], expand(paths)
+    for f in files:
         for i, traj in enumerate(trajectories(f)):
             for j, piece in enumerate(pieces(traj, chunk_steps, min_steps)):
                 refs.append(from_abs(piece))
                 names.append(f"{f}#{i}.{j}")
     if not refs:
-        raise UsageError(f"--references: no piece of at least {min_steps} steps in {len(expand(paths))} artifact(s)")
+        raise UsageError(f"--references: no piece of at least {min_steps} steps in {len(files)} artifact(s)")
     return refs, names
 
 
