@@ -9,9 +9,10 @@ cd "$(git rev-parse --show-toplevel)"
 for d in /.whl/ /.go2/; do grep -qx "$d" .git/info/exclude 2>/dev/null || echo "$d" >> .git/info/exclude; done
 rm -rf .whl && mkdir -p .whl .go2
 for p in mujoco mujoco-core glfw mujoco-mjx brax jaxopt ml-collections trimesh; do
+  pin=$(grep -i -m1 "^$p==" constraints.txt || echo "$p")  # the lock's version, as the CPU runs use
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
     --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
-    --platform manylinux2014_x86_64 --platform manylinux1_x86_64 -d .whl "$p" 2>&1 | grep -v -i warning || true
+    --platform manylinux2014_x86_64 --platform manylinux1_x86_64 -d .whl "$pin" 2>&1 | grep -v -i warning || true
 done
 python3 - <<'EOF'
 import glob, os, zipfile
