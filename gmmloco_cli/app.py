@@ -70,6 +70,7 @@ COMMAND_MODULES = (
     "eval_policy",
     "plan",
     "execute",
+    "view",
     "eval",
     "info",
     "doctor",

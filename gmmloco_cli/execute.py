@@ -70,6 +70,7 @@ def execute(
     out: Path | None = typer.Option(None, "--out", help="Rollout artifact [runs/<scenario>-<mode>-<time>.h5]."),
     video: Path | None = typer.Option(None, "--video", help="Also render an MP4 (offscreen, MUJOCO_GL=egl)."),
     plot: Path | None = typer.Option(None, "--plot", help="Top-view PNG [next to --out]; tracking errors go to <plot>-errors.png."),
+    html: Path | None = typer.Option(None, "--html", help="Also write the interactive 3D replay: one HTML file that works offline (gmmloco view)."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
@@ -93,8 +94,8 @@ def execute(
     out = out or default_out(sc.name, mode)
     plot = plot or out.with_suffix(".png")
     err_plot = plot.with_name(plot.stem + "-errors.png")
-    hold(artifact.output_lock(out, plot, err_plot, video))
-    for p in (out, plot, err_plot, video):
+    hold(artifact.output_lock(out, plot, err_plot, video, html))
+    for p in (out, plot, err_plot, video, html):
         if p is not None:
             artifact.check_output(p, force)
     inputs = stage.load_inputs(sc, cfg, policy=policy_path, plan=plan_path, dataset=dataset)
@@ -123,6 +124,12 @@ def execute(
             plans = _plan_paths(result)
             render_video(result.model, result.log["qpos"], video, plans=plans[0], plan_feet=plans[1], force=force, progress=pr)
             res["video"] = str(video)
+        if html is not None:
+            from stages.execute.replay import write_replay
+            from stages.execute.store import read_rollout
+
+            write_replay(html, read_rollout(out), model=result.model, force=force)
+            res["html"] = str(html)
     m = ex["mpc"]
     if mode == "mpc" and m["delay_mode"] == "fixed" and res.get("mean_plan_seconds", 0) > m["delay"] * CONTROL_DT + 1e-9 and not as_json:
         log(f"note: planning took {res['mean_plan_seconds'] * 1000:.0f} ms on average, longer than the simulated delay "

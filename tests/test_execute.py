@@ -142,7 +142,8 @@ def mpc_run(tmp_path_factory):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         code = main(["-q", "execute", "--mpc", "--scenario", "slalom", "--duration", "2.5", "--iterations", "3",
-                     "--delay", "7", "--policy", str(POLICY), "--vae", str(VAE_NC), "--out", str(out), "--json"])
+                     "--delay", "7", "--policy", str(POLICY), "--vae", str(VAE_NC), "--out", str(out),
+                     "--html", str(d / "mpc.html"), "--json"])
     return code, json.loads(buf.getvalue()), out
 
 
@@ -160,6 +161,8 @@ def test_execute_mpc_end_to_end(mpc_run):
     assert list(r["replans"]["delay_steps"]) == [0, 7, 7]
     assert np.all(np.isfinite(r["errors"]["base_pos_err_m"]))
     assert Path(res["plot"]).stat().st_size > 10_000 and Path(res["errors_plot"]).exists()
+    page = Path(res["html"]).read_text()  # the replay page (tests/test_replay.py opens one in Chromium)
+    assert f'"frames":{n},' in page and '"count":3,' in page
 
 
 def test_execute_plan_from_other_vae_fails(run_cli, tmp_path, mpc_run):
