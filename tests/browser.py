@@ -49,8 +49,12 @@ class Browser:
         self._id = 0
         try:
             port = self._port()
-            pages = [t for t in json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10))
-                     if t["type"] == "page"]
+            end = time.monotonic() + self.timeout
+            while not (pages := [t for t in json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list",
+                                                                               timeout=10)) if t["type"] == "page"]):
+                if time.monotonic() > end:
+                    raise TimeoutError("chromium opened no page")
+                time.sleep(0.1)
             self.ws = connect(pages[0]["webSocketDebuggerUrl"], max_size=None, open_timeout=10)
             for domain in ("Page", "Runtime", "Log", "Network"):
                 self.call(f"{domain}.enable")
@@ -113,7 +117,9 @@ class Browser:
         raise TimeoutError(f"{expression} stayed false; console: {self.console}")
 
     def goto(self, url: str) -> None:
+        """Load ``url`` and wait until its document (not the one before) has loaded."""
         self.call("Page.navigate", url=url)
+        self.wait_for(f"location.href === {json.dumps(url)} && document.readyState === 'complete'")
 
     def next_frames(self, n: int = 2) -> None:
         """Wait until the page has painted ``n`` more animation frames."""

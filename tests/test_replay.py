@@ -3,6 +3,7 @@ the page's data, the CLI's errors, and the page itself in headless Chromium (tes
 the robot, the slider moves it, the URL hash picks the step, it plays, and it logs no errors and asks
 the network for nothing."""
 
+import base64
 import json
 import re
 
@@ -72,7 +73,7 @@ def page_data(html: str) -> dict:
 def unpack(a: dict) -> np.ndarray:
     """The inverse of replay.packed / replay.quantise (what viewer.js decode() does)."""
     dtype = {"u8": "<u1", "u16": "<u2", "u32": "<u4", "i32": "<i4"}[a["dtype"]]
-    v = np.frombuffer(__import__("base64").b64decode(a["data"]), dtype).reshape(a["shape"])
+    v = np.frombuffer(base64.b64decode(a["data"]), dtype).reshape(a["shape"])
     return np.asarray(a["offset"]) + np.asarray(a["scale"]) * v if "scale" in a else v
 
 
