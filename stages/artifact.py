@@ -7,7 +7,8 @@ datasets (:func:`save_tree` / :func:`load_tree`), never pickled, so loading runs
 The manifest is JSON in the root attribute ``gmmloco_manifest`` (``kind`` and ``schema_version`` are
 also plain root attributes so ``h5ls``/``h5dump`` users see them). It records the kind, schema version,
 creation time, package version, git commit, the resolved config, the command line, the seed, the
-sha256 of every input artifact, summary metrics and the library versions.
+sha256 of every input artifact, summary metrics, the machine (architecture, CPU count and model) and the
+library versions.
 
 Writes are atomic: the file is written under a temporary name in the target folder, flushed, fsynced
 and renamed over the target, so a reader never sees a half-written artifact and an interrupted write
@@ -36,6 +37,7 @@ import datetime as _dt
 import hashlib
 import json
 import os
+import platform
 import shlex
 import subprocess
 import sys
@@ -140,8 +142,19 @@ def _git_state() -> tuple[str | None, bool | None]:
         return None, None
 
 
+def _cpu_model() -> str | None:
+    """The CPU's model name (Linux ``/proc/cpuinfo``; None elsewhere)."""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return None
+
+
 def _environment() -> dict[str, Any]:
-    env: dict[str, Any] = {"python": sys.version.split()[0], "platform": sys.platform}
+    # the machine (where results were measured: eval tables name it), then the package versions
+    env: dict[str, Any] = {"python": sys.version.split()[0], "platform": sys.platform, "machine": platform.machine(),
+                           "cpus": os.cpu_count(), "cpu_model": _cpu_model()}
     for name in _ENV_PACKAGES:
         try:
             env[name] = metadata.version(name)

@@ -3,7 +3,7 @@
 ``run_job(job, settings)`` is what a worker does: parse the job's scene, resolve the execute config,
 load the inputs, run open loop or MPC, and return a small JSON-able *record* (metrics, success and
 failure reasons, the executed base path for the report's top views, where collisions and hole contacts
-happened, the input paths).
+happened, the input paths, the JAX device).
 
 Backends (:func:`run_jobs`):
 
@@ -135,7 +135,17 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
         "collision_xy": _marks(base[hit]),
         "hole_xy": _marks(np.asarray(lg["feet_pos"], float)[..., :2][holes]),
         "inputs": {k: str(v) for k, v in paths.items()},
+        "device": run_device(),
     }
+
+
+def run_device() -> str:
+    """The device the run's JAX code ran on, e.g. ``cpu`` or ``NVIDIA H100 80GB HBM3`` (the machine in the
+    eval's provenance: the manifest names the main process's CPU, a worker may have used a GPU)."""
+    import jax
+
+    d = jax.devices()[0]
+    return "cpu" if d.platform == "cpu" else str(getattr(d, "device_kind", d.platform))
 
 
 def rollout_name(seed: int) -> str:
