@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from stages import geometry as G
 from stages.errors import UsageError
 from stages.eval import families as F
-from stages.eval import geometry as G
 from stages.plan.scenario import load_scenario, parse_scenario
 
 SEEDS = range(40)

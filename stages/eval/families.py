@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from stages import geometry as G
 from stages.errors import UsageError
-from stages.eval import geometry as G
 
 MAX_DRAWS = 500
 #: built-in scenario whose planner sections (weights, tolerances, collision, iterations, mpc) MPC scenes use

@@ -1,16 +1,5 @@
-"""The rollout artifact (kind ``rollout``), schema version 1::
-
-    /robot      time [N], qpos [N, 19], base_pos [N, 3], base_quat [N, 4], base_rpy [N, 3],
-                feet_pos [N, 4, 3], contact [N, 4]                 (what the simulated robot did)
-    /reference  base_pos [N, 3], base_rpy [N, 3], feet_pos [N, 4, 3], contact [N, 4]
-                                                                   (the reference step tracked at each step)
-    /errors     base_pos_err_m [N], base_angle_err_rad [N], feet_err_m [N], collisions [N], goal_index [N],
-                plan_index [N]
-    /replans    step [R], active_step [R], delay_steps [R], plan_seconds [R], goal_index [R], best_reward [R],
-                plan_base_pos [R, T, 3], plan_feet_pos [R, T, 4, 3], plan_contact [R, T, 4]
-    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON; read back as a SceneSpec)
-    root attrs  scenario (JSON), mode; the manifest's metrics are the ``gmmloco execute --json`` result
-"""
+"""Writing the rollout artifact of an execute run, and reading it back with its scene (the schema:
+:mod:`stages.rollout`)."""
 
 from __future__ import annotations
 
@@ -21,8 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from stages import artifact
-from stages.errors import ArtifactError
+from stages import artifact, rollout
 from stages.execute import metrics as M
 from stages.execute.run import ExecuteOutput
 from stages.execute.scene import Circle, Rect, SceneSpec
@@ -70,20 +58,16 @@ def _shapes_json(shapes) -> str:
     return json.dumps([dataclasses.asdict(o) | {"type": type(o).__name__} for o in shapes])
 
 
-def _shapes(text: str) -> tuple:
-    """The inverse of :func:`_shapes_json`."""
+def _shapes(shapes: list[dict]) -> tuple:
+    """The inverse of :func:`_shapes_json` (its decoded JSON list)."""
     kinds = {"Circle": Circle, "Rect": Rect}
-    return tuple(kinds[d.pop("type")](**d) for d in json.loads(text))
+    return tuple(kinds[d["type"]](**{k: v for k, v in d.items() if k != "type"}) for d in shapes)
 
 
 def read_rollout(path: str | Path) -> dict[str, Any]:
     """The rollout's groups as arrays, plus ``metrics``, ``mode`` and ``scene`` (a SceneSpec)."""
-    with artifact.open_artifact(path, "rollout") as a:
-        try:
-            sc = a["scene"]
-            scene = SceneSpec(obstacles=_shapes(sc.attrs["obstacles"]), step_obstacles=_shapes(sc.attrs["step_obstacles"]),
-                              goals=tuple(map(tuple, np.asarray(sc["goals"][()]))))
-            return {g: {k: np.asarray(v[()]) for k, v in a[g].items()} for g in ("robot", "reference", "errors", "replans")} | {
-                "metrics": a.manifest.metrics, "mode": str(a.h5.attrs["mode"]), "scene": scene}
-        except KeyError as exc:
-            raise ArtifactError(f"{path} is an incomplete rollout artifact ({exc}); rerun `gmmloco execute`") from exc
+    r = rollout.read_arrays(path)
+    sc = r["scene"]
+    r["scene"] = SceneSpec(obstacles=_shapes(sc["obstacles"]), step_obstacles=_shapes(sc["step_obstacles"]),
+                           goals=tuple(map(tuple, sc["goals"])))
+    return r

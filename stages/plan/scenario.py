@@ -415,7 +415,7 @@ MAX_GOAL_DRAWS = 1000
 
 def goal_clearance_ok(sc: Scenario, points: Any, clearance: float = GOAL_CLEARANCE) -> bool:
     """Whether every goal xy in ``points`` is at least ``clearance`` m from every (normal) obstacle."""
-    from stages.eval.geometry import shapes_distance  # numpy + scipy: only when sampling
+    from stages.geometry import shapes_distance  # numpy + scipy: only when sampling
 
     return not len(points) or bool(np.all(shapes_distance(np.asarray(points, float), sc.circles, sc.rectangles) >= clearance))
 

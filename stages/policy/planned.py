@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stages import artifact
+from stages import artifact, rollout
 from stages.errors import ArtifactError, GmmlocoError, UsageError
 from stages.policy.reference import Reference, from_abs
 from stages.robot.representation import AbsTrajectory
@@ -60,9 +60,7 @@ def trajectories(path: Path) -> list[AbsTrajectory]:
     """The trajectory of one rollout (its tracked reference) or plan (its best) artifact."""
     kind = artifact.read_manifest(path).kind  # says what is wrong with a missing, non-HDF5 or foreign file
     if kind == "rollout":
-        from stages.execute.store import read_rollout
-
-        r = read_rollout(path)["reference"]
+        r = rollout.read_arrays(path, ("reference",))["reference"]
         return [AbsTrajectory(r["base_pos"], r["base_rpy"], r["feet_pos"], r["contact"])]
     if kind == "plan":
         from stages.plan.stage import read_plan

@@ -1,5 +1,7 @@
-"""Planar geometry for generated scenes: distances to circles and rotated rectangles, hole gaps, and
-the free-corridor test (is there a path of a disc of radius r from the start through every goal?).
+"""Planar geometry shared by the layers: distances to circles and rotated rectangles (the scenario's goal
+sampling in :mod:`stages.plan.scenario` keeps goals clear of obstacles with them), and for the generated
+scenes of :mod:`stages.eval.families` hole gaps and the free-corridor test (is there a path of a disc of
+radius r from the start through every goal?).
 
 Shapes use the scenario tuples of :class:`stages.plan.scenario.Scenario`: circles ``((x, y), r)``,
 rectangles ``((x, y), (sx, sy), yaw)`` (full side lengths, m; yaw rad). Everything is numpy.
