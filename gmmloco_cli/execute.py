@@ -16,14 +16,17 @@ from gmmloco_cli.common import emit, hold, log, progress, slug
 from stages import artifact
 from stages.errors import UsageError
 from stages.execute import stage
+from stages.execute.metrics import goals_text
 from stages.execute.store import write_rollout
 from stages.plan.scenario import load_scenario
 from stages.robot.constants import CONTROL_DT
 from stages.shipped import DATASET, POLICY
 
-JSON_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "fell", "collisions",
+JSON_KEYS = ("scenario", "mode", "duration_s", "goals_visited", "goals_total", "laps", "wrap_around_goals", "goals_reached",
+             "fell", "collisions",
              "step_obstacle_contacts", "step_obstacle_near_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m",
              "replans", "mean_plan_seconds", "realtime_factor")
+GOAL_COUNTERS = ("goals_visited", "goals_total", "laps", "wrap_around_goals", "goals_reached")  # the JSON's goal keys
 
 
 def parse_delay(delay: str | None) -> dict:
@@ -127,7 +130,14 @@ def execute(
     if mode == "mpc" and m["delay_mode"] == "fixed" and res.get("mean_plan_seconds", 0) > m["delay"] * CONTROL_DT + 1e-9 and not as_json:
         log(f"note: planning took {res['mean_plan_seconds'] * 1000:.0f} ms on average, longer than the simulated delay "
             f"of {m['delay']} steps ({m['delay'] * CONTROL_DT * 1000:.0f} ms); --delay auto uses the measured time, --realtime the true one")
-    emit(res, as_json=as_json, title=f"execute {sc.name} ({mode})")
+    emit(res if as_json else _for_table(res), as_json=as_json, title=f"execute {sc.name} ({mode})")
+
+
+def _for_table(res: dict) -> dict:
+    """The result for the table: one ``goals`` row first (visited of total, laps, the wrap-around named) in
+    place of the goal counters, of which ``goals_reached`` (reach events, wrap-arounds included) read 7 of 6
+    for a slalom lap."""
+    return {"goals": goals_text(res), **{k: v for k, v in res.items() if k not in GOAL_COUNTERS}}
 
 
 def _plan_paths(result):
@@ -152,7 +162,7 @@ def _plots(result, plot: Path, err_plot: Path, name: str, force: bool) -> None:
     mt = result.metrics
     top_view(plot, result.scene, lg["base_pos"][:, :2], lg["ref_base_pos"][:, :2],
              replan_steps=np.array([r.active_step for r in result.replans[1:]]), feet_contacts_xy=contact_xy[::3],
-             title=f"{name} ({mt['mode']}): goals {mt['goals_reached']}/{mt['goals_total']}, "
+             title=f"{name} ({mt['mode']}): goals {goals_text(mt)}, "
                    f"base err {mt['base_pos_err_m']:.3f} m, collisions {mt['collisions']}", force=force)
     err = metrics.tracking_errors(lg["base_pos"], lg["base_quat"], lg["feet_pos"], lg["ref_base_pos"], lg["ref_base_rpy"],
                                   lg["ref_feet_pos"])

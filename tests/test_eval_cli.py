@@ -105,6 +105,8 @@ def test_eval_writes_artifact_summary_and_grid(run_cli, fake, tmp_path):
     assert Path(res["plot"]).stat().st_size > 20_000
     assert len(list((tmp_path / "scenes").glob("two_goal_mpc-seed*.yaml"))) == 4
     assert "| 0 (1) |" in md and res["near_hole_contact_rate"] == 0.5  # near hole steps: in brackets, not failures
+    assert "| yes | 2/2, laps 1 |" in md and "| no | 0/2, laps 0 |" in md  # goals visited of total, laps
+    assert ev["records"][0]["device"] == "cpu"  # the machine of the provenance
     assert res["reference_hole_rate"] == 0.25 and "had a stance in a hole: 25 %" in md
     table = _bench("eval_table")
     assert table.seeds_text([3, 0, 1, 2, 7, 9, 10]) == "0-3,7,9-10"

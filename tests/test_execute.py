@@ -341,3 +341,31 @@ def test_a_one_goal_sequence_counts_as_visited_when_reached():
     # two goals: the flags and the index changes agree
     gi, hit = np.array([0, 0, 1, 1, 0, 0]), np.array([0, 0, 1, 0, 1, 0])
     assert goal_visits(gi, t, 2, hit) == goal_visits(gi, t, 2) == (2, pytest.approx(0.08))
+
+
+def test_goals_read_as_visited_of_total_with_laps_and_the_wrap_around_named():
+    """A slalom lap reaches its six goals and then, wrapped around, the first again: 7 reach events read
+    "6/6, laps 1 (+1 wrap-around)" (they read "goals 7/6" before), in the metrics, the CLI table and eval."""
+    from gmmloco_cli.execute import _for_table
+    from stages.execute.metrics import goal_laps, goals_text
+    from stages.execute.run import compute_metrics
+
+    assert [goal_laps(r, 6) for r in (0, 4, 6, 7, 12, 13)] == [(0, 0), (0, 0), (1, 0), (1, 1), (2, 0), (2, 1)]
+    assert goal_laps(3, 1) == (3, 0) and goal_laps(2, 0) == (0, 0)
+    scene = SceneSpec(goals=tuple((float(i), 0.0) for i in range(6)))
+    T = 3
+    log = {"time": np.arange(T) * C.CONTROL_DT, "base_pos": np.tile([0.0, 0.0, 0.3], (T, 1)),
+           "base_quat": np.tile([1.0, 0, 0, 0], (T, 1)), "feet_pos": np.zeros((T, 4, 3)), "ref_base_pos": np.tile([0.0, 0.0, 0.3], (T, 1)),
+           "ref_base_rpy": np.zeros((T, 3)), "ref_feet_pos": np.zeros((T, 4, 3)), "contact": np.ones((T, 4)),
+           "ref_contact": np.ones((T, 4)), "goal_index": np.array([0, 1, 2]), "collisions": np.zeros(T)}
+    m = compute_metrics(log, [], scene, "mpc", 1.0, 7, "slalom")
+    assert (m["goals_reached"], m["laps"], m["wrap_around_goals"]) == (7, 1, 1)
+    m["goals_visited"] = 6  # (this short log moved the index twice; the counters come from the reaches)
+    assert goals_text(m) == "6/6, laps 1 (+1 wrap-around)"
+    assert goals_text({"goals_visited": 4, "goals_total": 6, "goals_reached": 4}) == "4/6, laps 0"
+    # records written before laps existed: from goals_reached
+    assert goals_text({"goals_visited": 6, "goals_total": 6, "goals_reached": 13}) == "6/6, laps 2 (+1 wrap-around)"
+    assert goals_text({"goals_visited": 0, "goals_total": 0, "goals_reached": 0}) == "no goals"
+    row = _for_table({"scenario": "slalom", "mode": "mpc", **{k: m[k] for k in ("goals_visited", "goals_total", "laps",
+                                                                                "wrap_around_goals", "goals_reached")}})
+    assert list(row) == ["goals", "scenario", "mode"] and row["goals"] == "6/6, laps 1 (+1 wrap-around)"

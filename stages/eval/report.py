@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from stages.artifact import atomic_path
+from stages.execute.metrics import goals_text
 from stages.plan.plot import draw_goals, draw_obstacles
 from stages.plan.scenario import parse_scenario
 
@@ -62,15 +63,14 @@ def markdown(title: str, command: str, agg: Mapping[str, Any], records: Sequence
           if agg.get("near_hole_contact_rate") is not None else []),
         "",
         "## Runs", "",
-        "| seed | start | success | goals visited (reached) | collision steps | hole foot-steps (within 1 cm) | fell | end error | "
+        "| seed | start | success | goals visited, laps | collision steps | hole foot-steps (within 1 cm) | fell | end error | "
         "all goals at | mean plan | RTF | why not |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(records, key=lambda r: r["seed"]):
         m = r["metrics"]
         lines.append(
-            f"| {r['seed']} | {r['start']} | {_f(bool(r['success']))} | {m['goals_visited']}/{m['goals_total']} "
-            f"({m['goals_reached']}) | {m['collision_steps']} | {m['step_obstacle_contacts']}{_near(m)} | {_f(bool(m['fell']))} | "
+            f"| {r['seed']} | {r['start']} | {_f(bool(r['success']))} | {goals_text(m)} | {m['collision_steps']} | {m['step_obstacle_contacts']}{_near(m)} | {_f(bool(m['fell']))} | "
             f"{_f(m.get('final_goal_error_m'), '{:.2f} m')} | {_f(m.get('time_all_goals_s'), '{:.1f} s')} | "
             f"{_f(m.get('mean_plan_seconds'), '{:.3g} s')} | {_f(m.get('realtime_factor'), '{:.2f}')} | "
             f"{'; '.join(r['failures'])} |")

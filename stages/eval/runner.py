@@ -46,7 +46,7 @@ from stages.execute.metrics import hole_contacts
 from stages.plan.scenario import parse_scenario
 
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
-METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "goals_before_end", "time_all_goals_s",
+METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "laps", "wrap_around_goals", "goals_before_end", "time_all_goals_s",
                "final_goal_error_m", "reference_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "step_obstacle_near_contacts",
                "reference_hole_steps", "base_pos_err_m", "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
                "mean_delay_steps", "p95_delay_steps", "max_delay_steps", "missed_replans")

@@ -34,7 +34,7 @@ import numpy as np
 from stages import artifact
 from stages.errors import ArtifactError, UsageError
 
-NUMERIC = ("goals_reached", "goals_total", "goals_visited", "time_all_goals_s", "final_goal_error_m", "reference_goal_error_m", "collisions",
+NUMERIC = ("goals_reached", "goals_total", "goals_visited", "laps", "wrap_around_goals", "time_all_goals_s", "final_goal_error_m", "reference_goal_error_m", "collisions",
            "collision_steps", "step_obstacle_contacts", "step_obstacle_near_contacts", "reference_hole_steps", "base_pos_err_m", "duration_s", "mean_plan_seconds",
            "wall_seconds", "realtime_factor")
 

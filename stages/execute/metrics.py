@@ -1,6 +1,17 @@
-"""Per-run metrics of an executed plan: tracking errors, goals, falls, collisions, step-obstacle contacts."""
+"""Per-run metrics of an executed plan: tracking errors, goals, falls, collisions, step-obstacle contacts.
+
+Goals of a sequence are reached in order (the active goal moves on when the base enters its tolerance,
+and after the last it wraps around to the first), so a run's reach events say it all: ``goals_visited``
+(distinct goals reached) of ``goals_total``, complete ``laps`` of the sequence, and ``wrap_around_goals``,
+the goals reached again after the last complete lap (the slalom robot back at its first goal after all
+six: "6/6, laps 1 (+1 wrap-around)"). ``goals_reached`` counts the reach events, wrap-arounds included
+(7 there).
+"""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -73,3 +84,27 @@ def fell(base_pos: np.ndarray, base_quat: np.ndarray, min_height: float = 0.12) 
     """A fall: the base below ``min_height`` or tilted more than 60 degrees at any step."""
     up_z = quat_to_matrix(base_quat)[:, 2, 2]
     return bool(np.any(base_pos[:, 2] < min_height) or np.any(up_z < 0.5))
+
+
+def goal_laps(reaches: int, total: int) -> tuple[int, int]:
+    """(complete laps of a ``total``-goal sequence, goals reached again after the last complete lap) from
+    the run's ``reaches`` reach events, which come in sequence order. Before the first lap is complete
+    nothing has wrapped around: (0, 0)."""
+    if total <= 0:
+        return 0, 0
+    laps, extra = divmod(int(reaches), int(total))
+    return laps, (extra if laps else 0)
+
+
+def goals_text(m: Mapping[str, Any]) -> str:
+    """``6/6, laps 1 (+1 wrap-around)``: a run's goals visited of its goals, its laps and wrap-around reaches
+    (metrics as :func:`stages.execute.run.compute_metrics` names them; records written before ``laps``
+    existed, or whose ``laps`` is None, get theirs from ``goals_reached``)."""
+    total = int(m.get("goals_total") or 0)
+    if not total:
+        return "no goals"
+    if m.get("laps") is not None:
+        laps, wrap = int(m["laps"]), int(m.get("wrap_around_goals") or 0)
+    else:  # a record of before
+        laps, wrap = goal_laps(int(m.get("goals_reached") or 0), total)
+    return f"{int(m['goals_visited'])}/{total}, laps {laps}" + (f" (+{wrap} wrap-around)" if wrap else "")

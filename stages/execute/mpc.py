@@ -343,7 +343,10 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
         while not mpc_done(state, total_steps):
             mpc_step(state, sim, driver, settings)
             if bar:
-                bar.update(state.step * CONTROL_DT, info=f"goals {sim.goals_reached} replans {len(state.replans)}")
+                n = len(scene.goals)  # goals are reached in order: the distinct ones are the first reaches
+                goals = metrics.goals_text({"goals_visited": min(sim.goals_reached, n), "goals_total": n,
+                                            "goals_reached": sim.goals_reached})
+                bar.update(state.step * CONTROL_DT, info=f"goals {goals}, replans {len(state.replans)}")
     finally:
         if hasattr(driver, "close"):
             driver.close()

@@ -6,7 +6,8 @@ Open loop (thesis 4.3.2): plan once from the start state (or take a plan artifac
 trajectory into the policy's reference (the current step followed by the planned steps) and track it to
 its end at 50 Hz.
 
-Goals of a sequence switch when the base is within ``reach_tolerance`` and wrap around.
+Goals of a sequence switch when the base is within ``reach_tolerance`` and wrap around (goals, laps and
+wrap-arounds: :mod:`stages.execute.metrics`).
 """
 
 from __future__ import annotations
@@ -186,6 +187,7 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
     plan_s = [r.plan_seconds for r in replans]
     contact_match = float(np.mean((log["contact"] > 0.5) == (log["ref_contact"] > 0.5))) if len(log["time"]) else 0.0
     visited, t_all = goal_visits(log["goal_index"], log["time"], len(scene.goals), log.get("goal_reached"))
+    laps, wrap = metrics.goal_laps(goals_reached, len(scene.goals))
     end = end_goal if end_goal is not None else (scene.goals[-1] if scene.goals else None)
     has_end = end is not None and len(log["time"]) > 0
     final_err = float(np.linalg.norm(log["base_pos"][-1, :2] - np.asarray(end))) if has_end else None
@@ -198,6 +200,8 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "goals_reached": int(goals_reached),
         "goals_total": len(scene.goals),
         "goals_visited": visited,
+        "laps": laps,  # complete passes through the sequence
+        "wrap_around_goals": wrap,  # goals reached again after the last complete lap
         "goals_before_end": int(goals_before_end),
         "time_all_goals_s": t_all,
         "final_goal_error_m": final_err,
