@@ -43,7 +43,7 @@ def eval_cmd(
     start: str = typer.Option("standing", "--start", help="standing, or dataset: a random dataset state per seed (as plan --eval)."),
     dataset: Path | None = typer.Option(None, "--dataset", help=f"Dataset artifact for --start dataset [{DATASET}]."),
     duration: float | None = typer.Option(None, "--duration", help="Seconds per run [open loop: the plan's length; MPC: the scenario's]."),
-    family_sets: list[str] = typer.Option([], "--family-set", help="A family parameter, e.g. --family-set obstacles_max=5 (repeatable; see examples/scenarios/README.md)."),
+    family_sets: list[str] = typer.Option([], "--family-set", help="A family parameter, e.g. --family-set obstacles_max=5 (repeatable; see docs/scenarios.md)."),
     out: Path | None = typer.Option(None, "--out", help="Evaluation artifact [runs/eval-<scenario>-<mode>.h5]; the summary and grid go next to it (.md, .png)."),
     resume: bool = typer.Option(False, "--resume", help="Keep the finished runs of an interrupted (or finished) eval with the same settings; run the rest."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing outputs and discard finished runs."),

@@ -1,6 +1,6 @@
 """The project's error types. The CLI maps each to an exit code and prints its message as one line.
 
-Exit codes (documented in the README):
+Exit codes (documented in docs/usage.md):
   0 ok, 1 runtime failure, 2 usage error (bad option, config or scenario, an existing or locked output),
   3 missing, corrupt or incompatible input artifact, 130 interrupted (Ctrl-C).
 """

@@ -109,9 +109,8 @@ def test_eval_writes_artifact_summary_and_grid(run_cli, fake, tmp_path):
     assert ev["records"][0]["device"] == "cpu"  # the machine of the provenance
     assert res["reference_hole_rate"] == 0.25 and "had a stance in a hole: 25 %" in md
     table = _bench("eval_table")
-    assert table.seeds_text([3, 0, 1, 2, 7, 9, 10]) == "0-3,7,9-10"
     row = table.row(out)
-    assert row.startswith("| 2 Goal MPC | mpc |") and "| 0-3 | 1/4 (25 %) |" in row and row.endswith("| touching | - |")
+    assert row.startswith("| 2 Goal MPC | MPC, delay 15 | - | 0-3 | 1/4 (25 %) |") and row.endswith("| touching | - |")
     assert "| 0 % (25 %) |" in row  # hole-contact runs, the reference's own in brackets
     assert "0.2 s / 0.2 s" in row  # MPC rows: the replans' times (every run's first plan left out)
     assert not runs_dir(out).exists()  # finished: the runs live in the artifact

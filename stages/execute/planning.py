@@ -24,7 +24,7 @@ alike) had feet sliding through the whole horizon (Crosswalk seed 1 at 5 s: rewa
 slip and -11 k latents out of range, against -5 k to -20 k normally); the policy then lagged, and the next
 context was worse. With ``context_clip`` k > 0 every plan's decoder context is clipped to the training
 mean +- k std per column (contacts untouched); the measured absolute state (where the plan starts) is
-unchanged. Default 3 (execute config); measured in examples/scenarios/README.md ("Context clip").
+unchanged. Default 3 (execute config); measured in docs/history.md ("Context clip").
 
 Fallback (ours, ``fallback``): a replan whose best plan still puts a foot into a step obstacle or the
 body into an obstacle (the planner's exact-geometry violation counts) is planned again, cold, with the

@@ -55,7 +55,7 @@ DEFAULT_GOAL_DISTANCE: dict[str, Any] = {
     "straddle": 0.22,  # m: a hole at most this wide across the direction of travel passes between the left
                        # and right feet (stance width about 0.28 m between the feet centres)
     "hole_inflate": 0.3,  # m a blocking hole grows by (the feet reach about 0.19 m ahead of the base; 0.3
-                          # chosen over 0.2 on the families' tuning seeds 0-7, examples/scenarios/README.md)
+                          # chosen over 0.2 on the families' tuning seeds 0-7, docs/history.md)
     "detour": 0.05,  # auto: holes alone switch the path distance on when they make a leg this much longer
     # a plan must not climb the path distance on its way (e.g. step over a hole the path goes round): the
     # end-goal distance grows by rise_gain x (max over the plan - at its first step - rise_slack)+

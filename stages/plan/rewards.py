@@ -32,7 +32,7 @@ from stages.robot.rotations import wrap_angle
 #: step_obs_margin_feet, which the plan config applies in the polish only; see r_step_obs_margin_feet), except
 #: goal_pos_mid: 6e4 (Table A.12: 1e4; ours since 2026-12-18): the end goal is pulled by goal_pos_end
 #: plus goal_pos_end_steps (1e4 + 1e3 x 30.5 steps, about 4e4), the mid goal only by its one step, and at
-#: 1e4 the 6 s plans cut past it 0.1-0.3 m away (examples/scenarios/README.md).
+#: 1e4 the 6 s plans cut past it 0.1-0.3 m away (docs/history.md).
 DEFAULT_WEIGHTS: dict[str, float] = {
     "z_in_range": 1.0e4,
     "indbias_contact": 9.0,
@@ -354,7 +354,7 @@ def r_step_obs_margin_feet(d, start, task, static):
     pushed out. This term asks for the same clearance next to every hole and slopes all the way in. In
     the GMMVI run it shuts plans out of the hole fields (Step Crosswalk tuning seed 0 stopped 0.75 m
     short), so the plan config applies it in the polish only (``polish.only_terms``): the run finds the
-    basin on the thesis's rewards, the polish moves the footholds (examples/scenarios/README.md)."""
+    basin on the thesis's rewards, the polish moves the footholds (docs/history.md)."""
     f = margin_penalty(d.abs.feet_pos[..., :2], task.step_obstacles, task.tol["step_obs_margin"])
     return -jnp.mean(jnp.sum(d.abs.contact * f, -1))
 

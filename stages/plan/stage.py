@@ -98,12 +98,12 @@ def default_config() -> dict[str, Any]:
         # local refinement of each component's best final sample (ours; stages.plan.planner.polish): Adam
         # steps on the log density, 0 = off (Algorithm 2 as written). 800 steps cost about 18 % of a
         # 200-iteration Wall Gap plan and recover what the final samples lack of their basin's optimum
-        # (examples/scenarios/README.md: Wall Gap plans that ended short; 200 steps left 0.15-0.22 m on
+        # (docs/history.md: Wall Gap plans that ended short; 200 steps left 0.15-0.22 m on
         # the tuning seeds). MPC sets its own (mpc.polish_*)
         # only_terms: reward terms left out of the GMMVI run and the first ``steps``, then added for
         # ``only_steps`` more (stages.plan.rewards.r_step_obs_margin_feet says why), then ``fine_steps``
         # at ``fine_lr`` (where the second stage runs): from the second stage's end, Adam at 0.1 found no
-        # better point in 1 600 more steps, at 0.02 it moved feet out of holes (examples/scenarios/README.md)
+        # better point in 1 600 more steps, at 0.02 it moved feet out of holes (docs/history.md)
         "polish": {"steps": 800, "lr": 0.1, "components": 0, "only_terms": ["step_obs_margin_feet"], "only_steps": 400,
                    "fine_steps": 400, "fine_lr": 0.02},
         # which final component is the plan (ours; stages.plan.planner.select_feasible): "reward" is
