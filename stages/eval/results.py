@@ -72,6 +72,9 @@ def summary(path: str | Path) -> dict[str, Any]:
     m, recs = ev["manifest"], ev["records"]
     env = m.environment or {}
     vaes = sorted({Path(r.get("inputs", {}).get("vae", "")).stem for r in recs} - {""})
+    target = dict(ev["target"])
+    if isinstance(target.get("scenario"), Mapping):  # a scenario target: its name, not the whole mapping
+        target["scenario"] = target["scenario"].get("name")
     return {
         "format": FORMAT,
         "source": {"file": path.name, "sha256": artifact.sha256_file(path)},
@@ -84,8 +87,7 @@ def summary(path: str | Path) -> dict[str, Any]:
                     "jax_devices": env.get("jax_devices"),
                     "run_devices": sorted({r["device"] for r in recs if r.get("device")})},
         "inputs": [{k: i.get(k) for k in ("role", "path", "sha256")} for i in m.inputs],
-        "target": {k: v for k, v in ev["target"].items() if k != "scenario"} | (
-            {"scenario": ev["target"]["scenario"].get("name")} if isinstance(ev["target"].get("scenario"), Mapping) else {}),
+        "target": target,
         "settings": ev["settings"],
         "vae": vaes,
         "hole_count": "touching" if all("step_obstacle_near_contacts" in r["metrics"] for r in recs) else "label",
