@@ -3,7 +3,7 @@
 ``run_job(job, settings)`` is what a worker does: parse the job's scene, resolve the execute config,
 load the inputs, run open loop or MPC, and return a small JSON-able *record* (metrics, success and
 failure reasons, the executed base path for the report's top views, where collisions and hole contacts
-happened, the input paths).
+happened, the input paths, the JAX device).
 
 Backends (:func:`run_jobs`):
 
@@ -46,7 +46,7 @@ from stages.execute.metrics import hole_contacts
 from stages.plan.scenario import parse_scenario
 
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
-METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "goals_before_end", "time_all_goals_s",
+METRIC_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "laps", "wrap_around_goals", "goals_before_end", "time_all_goals_s",
                "final_goal_error_m", "reference_goal_error_m", "fell", "collisions", "collision_steps", "step_obstacle_contacts", "step_obstacle_near_contacts",
                "reference_hole_steps", "base_pos_err_m", "mean_plan_seconds", "wall_seconds", "realtime_factor", "fallback_replans", "foothold_moves",
                "mean_delay_steps", "p95_delay_steps", "max_delay_steps", "missed_replans")
@@ -135,7 +135,17 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
         "collision_xy": _marks(base[hit]),
         "hole_xy": _marks(np.asarray(lg["feet_pos"], float)[..., :2][holes]),
         "inputs": {k: str(v) for k, v in paths.items()},
+        "device": run_device(),
     }
+
+
+def run_device() -> str:
+    """The device the run's JAX code ran on, e.g. ``cpu`` or ``NVIDIA H100 80GB HBM3`` (the machine in the
+    eval's provenance: the manifest names the main process's CPU, a worker may have used a GPU)."""
+    import jax
+
+    d = jax.devices()[0]
+    return "cpu" if d.platform == "cpu" else str(getattr(d, "device_kind", d.platform))
 
 
 def rollout_name(seed: int) -> str:
