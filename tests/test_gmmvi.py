@@ -193,3 +193,26 @@ def test_aux_trace_and_bad_config():
     assert trace["best_sample"].shape == (5, 3) and trace["log_weights"].shape == (5, 2)
     with pytest.raises(ValueError, match="eta_search"):
         gmmvi.Config(eta_search="golden")
+
+
+def test_runtime_iteration_count_matches_the_static_scan():
+    """run(..., iterations=n) in a loop of capacity N gives what a scan of n iterations gives (iteration i
+    draws with split(key, N)[i], and the split is prefix-stable), with the trace rows past n zero."""
+    cfg = gmmvi.as_config(None)
+    g = gmmvi.init(jax.random.PRNGKey(0), 2, 3)
+    key = jax.random.PRNGKey(5)
+    static = jax.jit(lambda g, k: gmmvi.run(gauss3, g, k, 9, 12, cfg))
+    runtime = jax.jit(lambda g, k, n: gmmvi.run(gauss3, g, k, 64, 12, cfg, iterations=n))
+    g_s, tr_s = static(g, key)
+    g_r, tr_r = runtime(g, key, 9)
+    np.testing.assert_allclose(g_r.means, g_s.means, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(g_r.chols, g_s.chols, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(tr_r["elbo"][:9], tr_s["elbo"], rtol=1e-5, atol=1e-6)
+    assert tr_r["elbo"].shape == (64,) and not np.any(np.asarray(tr_r["elbo"][9:]))
+    g_3, _ = runtime(g, key, 3)  # the same compiled loop, fewer iterations: a different (earlier) state
+    assert not np.allclose(g_3.means, g_r.means)
+    assert runtime._cache_size() == 1
+
+
+def gauss3(x):
+    return -0.5 * jnp.sum((x - jnp.array([1.0, -1.0, 0.5])) ** 2)

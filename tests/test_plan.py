@@ -73,11 +73,44 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
     planner.plan(start, task.replace(old_ref_mask=np.ones(T, np.float32)), jax.random.PRNGKey(1))
     assert planner.num_compilations == 1
     assert np.linalg.norm(r2.best_abs.base_pos[0, :2] - np.array([0.5, -0.2])) < 0.2  # plans from the new start
-    # more obstacles than the padded capacity is a new input shape, i.e. a new compilation
-    crowded = sc.__class__(**{**sc.__dict__, "rectangles": sc.rectangles * 3})
+    # more obstacles than the padded capacity (default: 8 rectangles) is a new input shape, i.e. a new compilation
+    crowded = sc.__class__(**{**sc.__dict__, "rectangles": sc.rectangles * 5})
     sig = planner._signature(planner._prepare(start, task, jax.random.PRNGKey(0)))
     assert planner._signature(planner._prepare(start, task2, jax.random.PRNGKey(0))) == sig
     assert planner._signature(planner._prepare(start, build_task(crowded, cfg, T), jax.random.PRNGKey(0))) != sig
+
+
+def test_one_compiled_planner_serves_other_scenes_and_iteration_budgets(ar_model):
+    """Scenes with other obstacle counts (within the default capacities), with holes or none, with or
+    without the path distance, and other iteration budgets all run on one compilation; a budget run
+    through the bigger planner gives the plan a planner built for that budget gives."""
+    opts = {"horizon_s": 0.8, "components": 3, "samples": 8, "polish.steps": 3, "polish.only_steps": 2,
+            "polish.fine_steps": 2}
+    key = jax.random.PRNGKey(4)
+    planner = None
+    for name, iters in (("wall_gap", 7), ("step_crosswalk", 4), ("slalom", 9), ("two_goal", 5)):
+        sc = load_scenario(name)
+        cfg = stage.resolve_config(sc, "autoregressive", options={**opts, "iterations": iters})
+        T = stage.horizon_steps(cfg)
+        if planner is None:
+            planner = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
+        start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
+        res, _ = planner.plan(start, build_task(sc, cfg, T), key, iterations=iters)
+        assert res.trace["elbo"].shape == (iters,)
+    assert planner.num_compilations == 1
+    # 4 iterations through the planner built for 7 == a planner built for 4 (and the same key)
+    sc = load_scenario("step_crosswalk")
+    cfg = stage.resolve_config(sc, "autoregressive", options={**opts, "iterations": 4})
+    T = stage.horizon_steps(cfg)
+    own = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
+    start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
+    task = build_task(sc, cfg, T)
+    a, _ = planner.plan(start, task, key, iterations=4)
+    b, _ = own.plan(start, task, key)
+    np.testing.assert_allclose(a.best_z, b.best_z, rtol=1e-5, atol=1e-5)
+    assert float(a.best_reward) == pytest.approx(float(b.best_reward), rel=1e-5)
+    with pytest.raises(ValueError, match="iterations must be in"):
+        planner.plan(start, task, key, iterations=planner.max_iterations + 1)
 
 
 def test_polish_only_terms_act_in_the_polish_and_not_in_the_gmmvi_run(ar_model):

@@ -44,6 +44,7 @@ import numpy as np
 
 from stages import geometry as G
 from stages.errors import UsageError
+from stages.plan.obstacles import DEFAULT_CAPACITY
 
 MAX_DRAWS = 500
 #: built-in scenario whose planner sections (weights, tolerances, collision, iterations, mpc) MPC scenes use
@@ -400,16 +401,20 @@ def _raw(name: str, seed: int, p: Mapping[str, Any], d: Draft) -> dict[str, Any]
             ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.hole_circles]),
             ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.hole_rects])) if v}
     raw["mpc"] = {"duration_s": float(round(5.0 + p["seconds_per_m"] * length))}
-    raw["algorithm"] = {"capacity": capacities(p)}
+    caps = capacities(p)
+    if caps:
+        raw["algorithm"] = {"capacity": caps}
     return raw
 
 
 def capacities(p: Mapping[str, Any]) -> dict[str, int]:
-    """The obstacle array sizes that fit every scene of these parameters: all seeds of a family share
-    one compiled planner (plan config ``capacity``)."""
+    """The obstacle array sizes that fit every scene of these parameters, where they exceed the plan
+    config's default capacities (which every scene within them shares): all seeds of a family then
+    share one compiled planner (plan config ``capacity``). Empty for the default family parameters."""
     obs = int(p.get("obstacles_max", 0))
     strips, patches = int(p.get("strips_max", 0)), int(p.get("patches_max", 0))
-    return {"circles": obs, "rectangles": obs, "step_circles": patches, "step_rectangles": strips + patches}
+    need = {"circles": obs, "rectangles": obs, "step_circles": patches, "step_rectangles": strips + patches}
+    return {k: v for k, v in need.items() if v > DEFAULT_CAPACITY[k]}
 
 
 @functools.cache

@@ -326,7 +326,7 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     sim = Sim(policy, scene, cfg, scenario.reach_tolerance)
     total_steps = int(round(float(cfg["duration_s"]) / CONTROL_DT))
     goal0 = tuple(scene.goals[0]) if scene.goals else None
-    planner.compile(start, goal0)  # outside the timed loop
+    compile_s = planner.compile(start, goal0)  # outside the timed loop
     # the first plan: the robot stands at the start while it is computed (no delay)
     first = Pending(PlanRequest(start, goal0, None, None, 0, None, 0), 0, 0)
     res, secs, warm = planner.plan(first.request)
@@ -365,6 +365,8 @@ def run_mpc(policy: Any, scenario: Any, start: StartState, planner: Any, setting
     out["warm_replans"] = int(sum(r.warm for r in state.replans))
     out["missed_replans"] = int(state.missed)
     out["foothold_moves"] = int(sim.foothold_moves)
+    out["compile_seconds"] = float(compile_s or 0.0)  # tracing + compiling (or loading from the cache) the planners
+    out["first_plan_seconds"] = float(secs)
     out["fallback_replans"] = int(getattr(planner, "fallbacks", 0))
     out["fallback_replans_kept"] = int(getattr(planner, "fallbacks_kept", 0))
     out["fallback_replans_skipped"] = int(getattr(planner, "fallbacks_skipped", 0))

@@ -51,18 +51,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stages.plan.planner import Planner, WarmStart, build_task
+from stages.plan.planner import Planner, WarmStart, build_task, iteration_capacity
 from stages.plan.stage import horizon_steps, planner_spec
 from stages.robot.representation import CONTACT
 from stages.vae.api import StartState
 
 #: compiled planners of this process, by (model, spec): runs in one process (``gmmloco eval`` workers)
-#: compile each planner once
+#: compile each planner once. The iteration count is a runtime input of a planner, so specs that differ
+#: only in it share one (callers pass ``iterations=`` to every plan; see Planner.plan)
 _PLANNERS: dict[tuple[int, Any], Planner] = {}
 
 
 def cached_planner(model: Any, spec: Any) -> Planner:
-    key = (id(model), spec)
+    key = (id(model), dataclasses.replace(spec, iterations=iteration_capacity(spec.iterations)))
     if key not in _PLANNERS:
         _PLANNERS[key] = Planner(model, spec)
     return _PLANNERS[key]
@@ -95,17 +96,19 @@ class MpcPlanner:
         self.horizon_steps = T
         spec = planner_spec(plan_cfg, model.kind, T)
         self.first = cached_planner(model, spec)
+        self.first_iterations = spec.iterations
         self.warm_start = bool(warm_start) and hasattr(model, "steps_per_latent") and hasattr(model, "encode")
         self.warm_std = float(warm_std)
         self.warm_init_mode = warm_init
-        # a replan never gets more than the first plan (--iterations 3 makes every plan short)
-        replan_spec = dataclasses.replace(
-            spec, iterations=min(int(replan_iterations) or spec.iterations, spec.iterations),
-            samples_per_component=min(int(replan_samples) or spec.samples_per_component, spec.samples_per_component))
-        self.replan = cached_planner(model, replan_spec)
-        # the fallback: cold, the first plan's samples, fallback_iterations GMMVI iterations (0: the first plan's)
-        self.again = cached_planner(model, dataclasses.replace(
-            spec, iterations=min(int(fallback_iterations) or spec.iterations, spec.iterations))) if self.fallback else None
+        # a replan never gets more than the first plan (--iterations 3 makes every plan short); the
+        # iteration counts are runtime inputs, so only another sample count is another compiled planner
+        self.replan_iterations = min(int(replan_iterations) or spec.iterations, spec.iterations)
+        replan_samples = min(int(replan_samples) or spec.samples_per_component, spec.samples_per_component)
+        self.replan = (self.first if replan_samples == spec.samples_per_component
+                       else cached_planner(model, dataclasses.replace(spec, samples_per_component=replan_samples)))
+        # the fallback: cold, the first plan's planner and samples, fallback_iterations GMMVI iterations
+        # (0: the first plan's)
+        self.fallback_iterations = min(int(fallback_iterations) or spec.iterations, spec.iterations)
         if self.warm_start:
             n = model.steps_per_latent
             self._enc_windows = max(0, (T - int(replan_steps)) // n)
@@ -160,8 +163,6 @@ class MpcPlanner:
         secs = self.first.compile(start, task, key)
         dummy = WarmStart(np.zeros(self.replan.dim, np.float32), np.float32(self.warm_std)) if self.warm_start else None
         secs += self.replan.compile(start, task, key, warm=dummy)  # 0 when it is the first plan's, compiled
-        if self.fallback:
-            secs += self.again.compile(start, task, key)
         if self.warm_start:
             t0 = time.perf_counter()
             self._encode(jnp.zeros((self._enc_windows * self.model.steps_per_latent, 22), jnp.float32),
@@ -176,11 +177,12 @@ class MpcPlanner:
         if self._clip is not None:
             request = request._replace(start=clip_context(request.start, *self._clip))
         warm = self.warm_init(request)
-        planner = self.first if request.previous is None else self.replan
-        res, secs = planner.plan(request.start, task, key, warm=warm)
-        if planner is self.first:
+        first = request.previous is None
+        planner, n = (self.first, self.first_iterations) if first else (self.replan, self.replan_iterations)
+        res, secs = planner.plan(request.start, task, key, warm=warm, iterations=n)
+        if first:
             self.first_seconds = secs
-        if self.fallback and planner is not self.first and violation_steps(res) > 0:
+        if self.fallback and not first and violation_steps(res) > 0:
             if self._fallback_fits():
                 res = self._plan_again(request, task, res)
             else:
@@ -194,13 +196,13 @@ class MpcPlanner:
             return True
         expect = self.fallback_seconds
         if expect is None and self.first_seconds is not None:
-            expect = self.first_seconds * self.again.spec.iterations / self.first.spec.iterations
+            expect = self.first_seconds * self.fallback_iterations / self.first_iterations
         return expect is not None and expect <= self.fallback_within_s
 
     def _plan_again(self, request: Any, task: Any, res: Any) -> Any:
         """The fallback: plan cold with the fallback budget; the better of the two plans."""
         self.key, key = jax.random.split(self.key)
-        again, self.fallback_seconds = self.again.plan(request.start, task, key)
+        again, self.fallback_seconds = self.first.plan(request.start, task, key, iterations=self.fallback_iterations)
         self.fallbacks += 1
         if (violation_steps(again), -float(again.best_reward)) < (violation_steps(res), -float(res.best_reward)):
             self.fallbacks_kept += 1

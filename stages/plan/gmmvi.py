@@ -447,8 +447,8 @@ def _iteration_trace(gmm_after: GMM, info: dict, batch, has_aux: bool) -> dict:
 
 
 def run(log_density, gmm: GMM, key, num_iterations: int, samples_per_component: int, config: Config,
-        has_aux: bool = False, callback: Callable | None = None, callback_every: int = 0,
-        keep_last_batch: bool = False):
+        has_aux: bool = False, callback: Callable | None = None, callback_every: Any = 0,
+        keep_last_batch: bool = False, iterations: Any = None):
     """The un-jitted core of :func:`fit` (call it inside your own jit): a ``lax.scan`` of :func:`step`.
 
     With ``callback`` and ``callback_every > 0``, ``callback(iteration, max_log_density)`` runs on the
@@ -456,27 +456,48 @@ def run(log_density, gmm: GMM, key, num_iterations: int, samples_per_component: 
     With ``keep_last_batch`` it returns (gmm, trace, last) where last = (x [K, S, D], values [K, S],
     aux [K, S, ...] or None): the samples of the final iteration (drawn before its update) and their
     log densities, as Algorithm 2 picks its result from them.
+
+    ``iterations`` (a traced int in [1, num_iterations], optional): run only that many iterations, as a
+    ``lax.while_loop``, so that one compiled planner serves every iteration budget up to
+    ``num_iterations`` (the trace keeps ``num_iterations`` rows; those past ``iterations`` are zero).
+    Iteration i draws with ``split(key, num_iterations)[i]`` either way, and JAX's (partitionable)
+    threefry split is prefix-stable, so n iterations give the same result as ``num_iterations = n``.
+    ``callback_every`` may be traced too.
     """
     gmm = start(gmm, config)
     K, S = gmm.num_components, samples_per_component
+    keys = jax.random.split(key, num_iterations)
 
-    def body(carry, xs):
-        g, _ = carry
-        k, i = xs
+    def one(g, k, i):
         g2, info, batch = step(log_density, g, k, samples_per_component, config, has_aux)
         tr = _iteration_trace(g2, info, batch, has_aux)
-        if callback is not None and callback_every > 0:
-            jax.lax.cond((i + 1) % callback_every == 0,
+        if callback is not None:
+            jax.lax.cond((callback_every > 0) & ((i + 1) % jnp.maximum(callback_every, 1) == 0),
                          lambda: jax.debug.callback(callback, i + 1, tr["max_log_density"]), lambda: None)
-        return (g2, batch if keep_last_batch else None), tr
+        return g2, (batch if keep_last_batch else None), tr
 
     init_batch = None
     if keep_last_batch:
         shapes = jax.eval_shape(log_density, jnp.zeros((gmm.dim,), gmm.means.dtype))
         aux0 = jax.tree.map(lambda a: jnp.zeros((K, S) + a.shape, a.dtype), shapes[1]) if has_aux else None
         init_batch = (jnp.zeros((K, S, gmm.dim), gmm.means.dtype), jnp.zeros((K, S), gmm.means.dtype), aux0)
-    (gmm, last), trace = jax.lax.scan(body, (gmm, init_batch),
-                                      (jax.random.split(key, num_iterations), jnp.arange(num_iterations)))
+    if iterations is None:
+        def body(carry, xs):
+            g2, batch, tr = one(carry[0], *xs)
+            return (g2, batch), tr
+
+        (gmm, last), trace = jax.lax.scan(body, (gmm, init_batch), (keys, jnp.arange(num_iterations)))
+    else:
+        row = jax.eval_shape(lambda g: one(g, keys[0], 0)[2], gmm)
+        trace0 = jax.tree.map(lambda a: jnp.zeros((num_iterations,) + a.shape, a.dtype), row)
+
+        def wbody(state):
+            i, g, _, tr_all = state
+            g2, batch, tr = one(g, keys[i], i)
+            return i + 1, g2, batch, jax.tree.map(lambda buf, v: buf.at[i].set(v), tr_all, tr)
+
+        n = jnp.clip(jnp.asarray(iterations, jnp.int32), 1, num_iterations)
+        _, gmm, last, trace = jax.lax.while_loop(lambda st: st[0] < n, wbody, (jnp.int32(0), gmm, init_batch, trace0))
     return (gmm, trace, last) if keep_last_batch else (gmm, trace)
 
 

@@ -149,9 +149,11 @@ class GoalField:
     rise_slack: Any = np.float32(0.0)  # [] m
 
 
-def inactive_field() -> GoalField:
+def inactive_field(cells: int = 2) -> GoalField:
+    """No path distance (the straight line): zeros on a grid of the active field's shape, so that scenes
+    with and without the path distance share one compiled planner."""
     f = np.float32
-    return GoalField(np.zeros((2, 2), f), np.zeros(2, f), f(1.0), f(0.0))
+    return GoalField(np.zeros((cells, cells), f), np.zeros(2, f), f(1.0), f(0.0))
 
 
 _MOVES = [(1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2)]
@@ -229,9 +231,9 @@ def _cached(goal, circles, rects, lo, side, n, inflate, blocked_cost, holes=None
 def goal_field(goal, scenario: Any, settings: dict) -> GoalField:
     """The field for ``goal`` in a scenario's obstacles; the grid covers the scenario's start, all its
     goals and obstacles, so every goal of an MPC sequence gets the same grid (cached per goal)."""
-    if goal is None or not uses_geodesic(settings, scenario):
-        return inactive_field()
     n = int(settings["cells"])
+    if goal is None or not uses_geodesic(settings, scenario):
+        return inactive_field(n)
     circles, rects = tuple(scenario.circles), tuple(scenario.rectangles)
     hc, hr = _blocking_holes(scenario, settings)
     holes = (hc, hr, float(settings["step_over"]), float(settings["straddle"]), float(settings["hole_inflate"]))

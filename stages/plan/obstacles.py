@@ -33,6 +33,10 @@ class Obstacles:
         return int(self.circle_radius.shape[0]), int(self.rect_yaw.shape[0])
 
 
+#: the plan config's default ``capacity``: least padded sizes of the obstacle arrays (see stages.plan.stage)
+DEFAULT_CAPACITY: dict[str, int] = {"circles": 8, "rectangles": 8, "step_circles": 8, "step_rectangles": 16}
+
+
 def capacity_for(n: int, minimum: int = 0) -> int:
     """Padded size for n obstacles: 0 for none, else the next power of two >= max(n, minimum)."""
     n = max(int(n), int(minimum))

@@ -42,6 +42,7 @@ from stages.plan.rewards import (
     REWARD_NAMES,
     RewardStatic,
     Task,
+    term_active,
     term_is_void,
     total_reward,
     violations,
@@ -65,7 +66,8 @@ class PlannerSpec:
     prior_scale: float = 1.0
     gmmvi: gmmvi.Config = gmmvi.Config()
     reward: RewardStatic = RewardStatic()
-    progress_every: int = 0  # > 0: report (iteration, best log density) to the Planner's ``progress``
+    progress_reports: int = 0  # > 0: report (iteration, best log density) to the Planner's ``progress`` about
+    # this many times a plan (every max(1, iterations // progress_reports) iterations, worked out at run time)
     polish_steps: int = 0  # > 0: Adam steps on log p~ from each component's best final sample (ours)
     polish_lr: float = 0.1
     polish_components: int = 0  # polish only the best this many components (0: all K)
@@ -88,6 +90,18 @@ class PlannerSpec:
     select_band: float = 0.25
     select_reach: float = 0.0
     select_clean_band: float = 0.0  # a clean plan (no violation, no goal missed) within this x |best| wins
+
+
+#: the GMMVI iteration budgets one compiled planner serves: the iteration count is a runtime input up to
+#: this many (the trace arrays keep this many rows), so scenes with other budgets (two_goal 200, the hole
+#: scenes 600, an MPC first plan 70 and its fallback 20) share it; a larger budget gets the next power of two
+ITERATION_CAPACITY = 1024
+
+
+def iteration_capacity(iterations: int) -> int:
+    """The static iteration bound of a planner whose plans run up to ``iterations`` GMMVI iterations."""
+    n = max(int(iterations), ITERATION_CAPACITY)
+    return 1 << (n - 1).bit_length()
 
 
 #: plan selection rules (PlannerSpec.select; plan config select.rule, execute mpc.select)
@@ -168,13 +182,17 @@ def _crop(d: Decoded, T: int) -> Decoded:
 class Planner:
     """Callable planner for one latent model and :class:`PlannerSpec`; see the module docstring.
 
-    ``progress``: callable(iteration, best_log_density), called every ``spec.progress_every`` iterations."""
+    ``progress``: callable(iteration, best_log_density), called about ``spec.progress_reports`` times a plan.
+
+    The GMMVI iteration count is a runtime input (``iterations=`` of :meth:`plan`, default
+    ``spec.iterations``, at most :attr:`max_iterations`): one compilation serves every budget."""
 
     def __init__(self, model: Any, spec: PlannerSpec, progress: Any = None):
         self.model = model
         self.spec = spec
         self.horizon_steps = int(spec.horizon_steps)
         self.dim = int(model.param_dim(self.horizon_steps))
+        self.max_iterations = iteration_capacity(spec.iterations)
         self.trace_count = 0
         self.compile_seconds: list[float] = []
         self._compiled: dict[Any, Any] = {}
@@ -196,7 +214,8 @@ class Planner:
         """log p~(z) = sum_k w_k r_k(decode(z)) and the weighted terms (Algorithm 2, lines 4-5)."""
         return total_reward(self.decode(z, start), start, task, self.spec.reward if static is None else static)
 
-    def _impl(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> PlanResult:
+    def _impl(self, start: StartState, task: Task, key: Any, iterations: Any,
+              warm: WarmStart | None = None) -> PlanResult:
         self.trace_count += 1  # runs only while tracing: counts compilations
         sp = self.spec
         K, D = sp.num_components, self.dim
@@ -219,10 +238,11 @@ class Planner:
         def ld(z):
             return self.log_density(start, task, z)
 
+        every = jnp.maximum(1, iterations // max(1, sp.progress_reports))
         gmm, trace, (xs, vals, terms) = gmmvi.run(
-            ld_fit, gmm, k_fit, sp.iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
-            callback=self._on_iteration if sp.progress_every > 0 else None, callback_every=sp.progress_every,
-            keep_last_batch=True)
+            ld_fit, gmm, k_fit, self.max_iterations, sp.samples_per_component, sp.gmmvi, has_aux=True,
+            callback=self._on_iteration if sp.progress_reports > 0 else None, callback_every=every,
+            keep_last_batch=True, iterations=iterations)
         # Algorithm 2 line 9: the best of the final iteration's samples (and the best of each component)
         comp_idx = jnp.argmax(vals, axis=1)
         comp_z = xs[jnp.arange(K), comp_idx]
@@ -233,12 +253,19 @@ class Planner:
             top, rest = order[:m], order[m:]
             full = lambda z: ld(z)[0]
             z_top, r_top = polish(lambda z: ld_fit(z)[0], comp_z[top], comp_reward[top], sp.polish_steps, sp.polish_lr)
-            if only:  # then on the full reward, the polish-only terms included
-                r_top = jax.vmap(full)(z_top)
-                for steps, lr in ((sp.polish_only_steps, sp.polish_lr), (sp.polish_fine_steps, sp.polish_fine_lr)):
-                    if steps > 0:
-                        z_top, r_top = polish(full, z_top, r_top, steps, lr)
-                comp_reward = comp_reward.at[rest].set(jax.vmap(full)(comp_z[rest]))  # the unpolished ones too
+            if only:  # then on the full reward, the polish-only terms included, where one of them can act
+                def refine(carry):
+                    z, _, creward = carry
+                    r = jax.vmap(full)(z)
+                    for steps, lr in ((sp.polish_only_steps, sp.polish_lr), (sp.polish_fine_steps, sp.polish_fine_lr)):
+                        if steps > 0:
+                            z, r = polish(full, z, r, steps, lr)
+                    return z, r, creward.at[rest].set(jax.vmap(full)(comp_z[rest]))  # the unpolished ones too
+
+                # a scene with no shape a polish-only term looks at (padded arrays only: no hole) plans as
+                # if the stage did not exist (the term is 0 there, so the rewards are the same)
+                acts = jnp.any(jnp.stack([term_active(t, task) for t in only]))
+                z_top, r_top, comp_reward = jax.lax.cond(acts, refine, lambda c: c, (z_top, r_top, comp_reward))
             comp_z, comp_reward = comp_z.at[top].set(z_top), comp_reward.at[top].set(r_top)
         zs = jnp.concatenate([comp_z, gmmvi.sample(gmm, k_plot, sp.plot_samples)], 0)
         rels, abss = jax.vmap(lambda z: (lambda d: (d.rel, d.abs))(self.decode(z, start)))(zs)
@@ -264,9 +291,16 @@ class Planner:
 
     # -- calling ------------------------------------------------------------------------------
 
-    @staticmethod
-    def _prepare(start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple:
-        args = (_f32(StartState(*start)), _f32(task), jax.device_put(np.asarray(key, np.uint32)))
+    def _iterations(self, iterations: int | None) -> int:
+        n = self.spec.iterations if iterations is None else int(iterations)
+        if not 1 <= n <= self.max_iterations:
+            raise ValueError(f"iterations must be in [1, {self.max_iterations}] for this planner, got {n}")
+        return n
+
+    def _prepare(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None,
+                 iterations: int | None = None) -> tuple:
+        args = (_f32(StartState(*start)), _f32(task), jax.device_put(np.asarray(key, np.uint32)),
+                jax.device_put(np.int32(self._iterations(iterations))))
         return args if warm is None else (*args, _f32(WarmStart(*warm)))
 
     @staticmethod
@@ -274,10 +308,11 @@ class Planner:
         leaves, tree = jax.tree.flatten(args)
         return tree, tuple((a.shape, str(a.dtype)) for a in leaves)
 
-    def compile(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> float:
+    def compile(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None,
+                iterations: int | None = None) -> float:
         """Compile for these input shapes (no-op if done); returns the seconds it took (0 if cached).
-        Cold and warm-started calls are two compilations."""
-        args = self._prepare(start, task, key, warm)
+        Cold and warm-started calls are two compilations; iteration counts are not."""
+        args = self._prepare(start, task, key, warm, iterations)
         sig = self._signature(args)
         if sig in self._compiled:
             return 0.0
@@ -287,19 +322,27 @@ class Planner:
         self.compile_seconds.append(dt)
         return dt
 
-    def __call__(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple[PlanResult, float]:
-        """Run one optimisation (compiling first if needed). Returns (device result, seconds from the
-        host inputs to the result on the device, compilation excluded)."""
-        self.compile(start, task, key, warm)
+    def __call__(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None,
+                 iterations: int | None = None) -> tuple[PlanResult, float]:
+        """Run one optimisation of ``iterations`` GMMVI iterations (default ``spec.iterations``),
+        compiling first if needed. Returns (device result, seconds from the host inputs to the result on
+        the device, compilation excluded); the trace has one row per iteration run."""
+        self.compile(start, task, key, warm, iterations)
         t0 = time.perf_counter()
-        args = self._prepare(start, task, key, warm)
+        args = self._prepare(start, task, key, warm, iterations)
         out = jax.block_until_ready(self._compiled[self._signature(args)](*args))
-        return out, time.perf_counter() - t0
+        seconds = time.perf_counter() - t0
+        return _crop_trace(out, self._iterations(iterations)), seconds
 
-    def plan(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None) -> tuple[PlanResult, float]:
+    def plan(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None,
+             iterations: int | None = None) -> tuple[PlanResult, float]:
         """Like ``__call__`` but the result is numpy arrays: (result, seconds)."""
-        out, seconds = self(start, task, key, warm)
-        return jax.device_get(out), seconds
+        self.compile(start, task, key, warm, iterations)
+        t0 = time.perf_counter()
+        args = self._prepare(start, task, key, warm, iterations)
+        out = jax.device_get(self._compiled[self._signature(args)](*args))
+        seconds = time.perf_counter() - t0
+        return _crop_trace(out, self._iterations(iterations)), seconds
 
     @property
     def num_compilations(self) -> int:
@@ -307,8 +350,13 @@ class Planner:
 
     def terms(self, zs: Any, start: StartState, task: Task) -> dict[str, np.ndarray]:
         """Weighted reward terms of a batch of samples zs [B, D] (numpy dict of [B] arrays)."""
-        s, t, _ = self._prepare(start, task, jnp.zeros(2, jnp.uint32))
+        s, t = _f32(StartState(*start)), _f32(task)
         return jax.device_get(self._terms_fn(jnp.asarray(zs, jnp.float32), s, t))
+
+
+def _crop_trace(res: PlanResult, n: int) -> PlanResult:
+    """The result with its per-iteration trace cut to the ``n`` iterations that ran."""
+    return res._replace(trace=jax.tree.map(lambda a: a[:n], res.trace))
 
 
 def polish(value: Any, zs: Any, values: Any, steps: int, lr: float) -> tuple[Any, Any]:

@@ -65,6 +65,15 @@ def term_is_void(name: str, task: Task) -> bool:
     """Whether a term is 0 for every plan of this task by its shapes alone (static under jit)."""
     field = TERM_OBSTACLES.get(name)
     return field is not None and sum(getattr(task, field).capacity) == 0
+
+
+def term_active(name: str, task: Task) -> Any:
+    """Whether a term can be non-zero for this task (traced bool []): its obstacle set holds a real shape."""
+    field = TERM_OBSTACLES.get(name)
+    if field is None:
+        return jnp.bool_(True)
+    obs = getattr(task, field)
+    return (jnp.sum(obs.circle_mask) + jnp.sum(obs.rect_mask)) > 0
 SPLINE_TERMS: tuple[str, ...] = ("spline_dphase_in_range", "spline_start_rel", "spline_start_abs")
 #: The "common" rewards of the thesis's evaluation (4.3.1): all but the spline-specific ones.
 COMMON_TERMS: tuple[str, ...] = tuple(n for n in REWARD_NAMES if n not in SPLINE_TERMS)

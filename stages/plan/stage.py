@@ -36,6 +36,7 @@ from stages.config import merge, require, resolve
 from stages.errors import ArtifactError, UsageError
 from stages.plan import gmmvi
 from stages.plan.navigation import DEFAULT_GOAL_DISTANCE, METRICS
+from stages.plan.obstacles import DEFAULT_CAPACITY
 from stages.plan.planner import SELECT_RULES, Planner, PlannerSpec, PlanResult, build_task
 from stages.plan.rewards import (
     COMMON_TERMS,
@@ -112,9 +113,11 @@ def default_config() -> dict[str, Any]:
         # the default goals.reach_tolerance, the rest left to the tracking), then the reward; before
         # that, a clean plan (no violation, every goal reached) within clean_band x |best| wins
         "select": {"rule": "feasible", "band": 0.25, "reach": 0.1, "clean_band": 0.5},
-        # least padded sizes of the obstacle arrays (0: fit the scene); scenes of one family that share
-        # them share one compiled planner
-        "capacity": {"circles": 0, "rectangles": 0, "step_circles": 0, "step_rectangles": 0},
+        # least padded sizes of the obstacle arrays: every scene within them shares one compiled planner
+        # (a scene with more gets the next power of two, compiled once more). Padding is free at these
+        # sizes (an MPC replan of the slalom took the same time at 8/8/8/16 as at the scene's 0/4/0/0) and
+        # not at 8x more (16/16/16/64: 5.5x slower); bench/first_plan.py
+        "capacity": dict(DEFAULT_CAPACITY),
     }
 
 
@@ -209,7 +212,7 @@ def eta_search_for_backend(choice: str) -> str:
     return "while" if jax.default_backend() == "cpu" else "parallel"
 
 
-def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0) -> PlannerSpec:
+def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_reports: int = 0) -> PlannerSpec:
     g, c = dict(cfg["gmmvi"]), cfg["collision"]
     g["eta_search"] = eta_search_for_backend(g["eta_search"])
     keys = {f.name for f in dataclasses.fields(gmmvi.Config)}
@@ -231,7 +234,7 @@ def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_every: int = 0
             step_obs_rect_ells_weights=tuple(float(v) for v in c["step_obs_rect_ells_weights"]),
             skip=tuple(n for n in OPTIONAL_TERMS if float(cfg["weights"][n]) == 0.0),
         ),
-        progress_every=progress_every,
+        progress_reports=progress_reports,
         polish_steps=int(cfg["polish"]["steps"]),
         polish_lr=float(cfg["polish"]["lr"]),
         polish_components=int(cfg["polish"]["components"]),
@@ -339,12 +342,11 @@ def run(config: dict[str, Any], inputs: dict[str, Any], *, key: Any = None, plan
     model, sc, start = inputs["model"], inputs["scenario"], inputs["start"]
     T = horizon_steps(config, model.dt)
     if planner is None:
-        every = max(1, config["iterations"] // 20) if progress is not None else 0
-        planner = Planner(model, planner_spec(config, model.kind, T, every), progress=progress)
+        planner = Planner(model, planner_spec(config, model.kind, T, 20 if progress is not None else 0), progress=progress)
     task = build_task(sc, config, T)
     key = jax.random.PRNGKey(config["seed"]) if key is None else key
-    compile_s = planner.compile(start, task, key)
-    res, seconds = planner.plan(start, task, key)
+    compile_s = planner.compile(start, task, key, iterations=config["iterations"])
+    res, seconds = planner.plan(start, task, key, iterations=config["iterations"])
     first = first_step(model, planner, res, start)
     metrics = plan_metrics(res, sc, start, config, first, seconds, compile_s)
     return PlanOutput(res, metrics, config, sc, start, first, planner)
