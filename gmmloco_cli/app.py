@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import io
 import os
+import select
 import signal
 import socket
 import sys
@@ -20,12 +22,11 @@ import typer
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads this when it is first imported
 
-from rich.text import Text
 
-from gmmloco_cli.common import STATE, command_resources, err_console
+from gmmloco_cli.common import STATE, command_resources, err_console, error_line
 from stages import __version__
 from stages.compile_cache import use_compile_cache
-from stages.errors import GmmlocoError, disk_full, is_disk_full
+from stages.errors import GmmlocoError, disk_full, is_disk_full, printable
 
 app = typer.Typer(
     name="gmmloco",
@@ -83,8 +84,9 @@ for _name in COMMAND_MODULES:
 
 
 def _error(message: str) -> None:
-    """``error: MESSAGE`` on stderr; the message is printed literally (user text may hold ``[/x]``)."""
-    err_console.print(Text.assemble(("error:", "bold red"), " ", str(message)), highlight=False)
+    """``error: MESSAGE`` on stderr; the message is printed literally (user text may hold ``[/x]``) with
+    control characters escaped (it may hold an ESC sequence from a file)."""
+    err_console.print(error_line(message), highlight=False)
 
 
 #: seconds a Ctrl-C may take to stop the command before the watcher ends the process (see below)
@@ -93,13 +95,30 @@ _WAKEUP: tuple[socket.socket, socket.socket] | None = None  # kept alive: the C 
 _CONSOLE = False  # main() runs as the console script (``gmmloco ...`` / ``python -m gmmloco_cli``)
 
 
+def _exit_now(message: str, code: int = 130) -> None:
+    """Print ``error: MESSAGE``, flush and end the process at once with ``code`` (``os._exit``): no
+    interpreter teardown, which after a Ctrl-C in an XLA compile crashed (exit 139: Python finalised while
+    XLA's compile threads still ran) or waited for them (30 s). Safe: outputs are written atomically and
+    output locks (flock) end with the process. The first caller (main or watcher thread) wins."""
+    with _EXIT_LOCK:  # a second caller waits here until the first one's os._exit ends the process
+        _error(message)
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing left to say
+                pass
+        os._exit(code)
+
+
+_EXIT_LOCK = threading.Lock()
+
+
 def _watch_interrupts() -> None:
     """Make Ctrl-C work while the main thread is inside a long native call (an XLA compile, a jitted
     planner run): Python only raises KeyboardInterrupt when that call returns, minutes later. A daemon
     thread sees the signal at once (``signal.set_wakeup_fd``) and, if the command has not stopped
-    ``INTERRUPT_GRACE_S`` later, prints ``interrupted`` and exits with 130. That is safe because outputs
-    are written atomically (at most a ``.NAME.tmp-*`` file is left, never a half output) and output
-    locks (flock) end with the process."""
+    ``INTERRUPT_GRACE_S`` later, or at once on a second Ctrl-C, prints ``interrupted`` and exits with 130
+    (:func:`_exit_now`)."""
     global _WAKEUP
     if _WAKEUP is not None or threading.current_thread() is not threading.main_thread():
         return
@@ -112,25 +131,27 @@ def _watch_interrupts() -> None:
     _WAKEUP = (reader, writer)
 
     def watch() -> None:
-        while True:
-            if signal.SIGINT in reader.recv(64):
-                time.sleep(INTERRUPT_GRACE_S)
-                _error("interrupted (while inside a long computation; no output was half-written)")
-                sys.stderr.flush()
-                os._exit(130)
+        while signal.SIGINT not in reader.recv(64):
+            pass
+        deadline = time.monotonic() + INTERRUPT_GRACE_S
+        while (left := deadline - time.monotonic()) > 0:
+            ready, _, _ = select.select([reader], [], [], left)
+            if ready and signal.SIGINT in reader.recv(64):
+                _exit_now("interrupted (a second Ctrl-C; no output was half-written)")
+        _exit_now("interrupted (while inside a long computation; no output was half-written)")
 
     threading.Thread(target=watch, name="gmmloco-interrupt-watch", daemon=True).start()
 
 
 def _interrupted() -> int:
-    # a second Ctrl-C while this prints and the interpreter exits would end the process with a bare
-    # KeyboardInterrupt (-SIGINT, no message): the first one already stops the command
-    if _CONSOLE:  # not for in-process calls (the tests'): their caller keeps its Ctrl-C
-        try:
+    message = "interrupted (no output was half-written; gen-dataset, train-vae and train-policy continue with --resume)"
+    if _CONSOLE:  # not for in-process calls (the tests'): their caller keeps its Ctrl-C and its interpreter
+        try:  # a second Ctrl-C while this prints would end the process with a bare KeyboardInterrupt
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         except ValueError:  # not the main thread
             pass
-    _error("interrupted (no output was half-written; gen-dataset, train-vae and train-policy continue with --resume)")
+        _exit_now(message)  # the command has unwound (outputs, locks, workers): skip the teardown
+    _error(message)
     return 130
 
 
@@ -176,8 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             return _interrupted()
         _error("aborted")
         return 1
-    except _CLICK_ERROR as exc:  # bad options: exit 2 with click's usage hint
-        exc.show(file=sys.stderr)
+    except _CLICK_ERROR as exc:  # bad options: exit 2 with click's usage hint (the option as typed, escaped)
+        buf = io.StringIO()
+        exc.show(file=buf)
+        sys.stderr.write(printable(buf.getvalue(), newlines=True))
         return int(exc.exit_code)
     except GmmlocoError as exc:
         if verbose or STATE.verbose:

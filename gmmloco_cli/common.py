@@ -4,7 +4,9 @@ Results go to stdout (a Rich table, or one JSON object with ``--json``); logs, p
 to stderr, so ``gmmloco ... --json | jq`` works in pipelines. Nothing here ever prompts.
 
 Text from users (paths, keys, scenario names, values) never goes through Rich markup: ``[/x]`` or
-``[red]`` in it is printed as typed (every print here passes ``markup=False`` or a :class:`rich.text.Text`).
+``[red]`` in it is printed as typed (every print here passes ``markup=False`` or a :class:`rich.text.Text`),
+and never reaches the terminal raw: every line printed here goes through :func:`stages.errors.printable`,
+which escapes control characters (an ESC sequence from a scenario key or a manifest prints as ``\\e[2J``).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
+
+from stages.errors import printable
 
 
 @dataclass
@@ -65,17 +69,22 @@ out_console = Console(highlight=False, soft_wrap=True)
 def log(message: str) -> None:
     """An informational line on stderr (suppressed by -q); printed literally (no Rich markup)."""
     if not STATE.quiet:
-        err_console.print(message, markup=False)
+        err_console.print(printable(message), markup=False)
 
 
 def warn(message: str) -> None:
     """A ``warning:`` line on stderr (also with -q: warnings are not progress)."""
-    err_console.print(Text.assemble(("warning:", "bold yellow"), " ", str(message)))
+    err_console.print(Text.assemble(("warning:", "bold yellow"), " ", printable(message)))
+
+
+def error_line(message: str) -> Text:
+    """``error: MESSAGE`` as printed on stderr: literal (no markup), control characters escaped."""
+    return Text.assemble(("error:", "bold red"), " ", printable(message))
 
 
 def debug(message: str) -> None:
     if STATE.verbose and not STATE.quiet:
-        err_console.print(message, markup=False, style="dim")
+        err_console.print(printable(message), markup=False, style="dim")
 
 
 def slug(text: str, max_len: int = 48, fallback: str = "run") -> str:
@@ -131,12 +140,17 @@ def emit(result: Mapping[str, Any], *, as_json: bool, title: str | None = None) 
         sys.stdout.write(json.dumps(_jsonable(result)) + "\n")
         sys.stdout.flush()
         return
-    table = Table(title=Text(title) if title is not None else None, show_header=False, title_justify="left")
+    table = Table(title=cell(title) if title is not None else None, show_header=False, title_justify="left")
     table.add_column("key", style="bold")
     table.add_column("value")
     for k, v in flatten(result).items():
-        table.add_row(Text(str(k)), Text(_fmt(v)))
+        table.add_row(cell(k), cell(_fmt(v)))
     out_console.print(table)
+
+
+def cell(value: Any) -> Text:
+    """A table cell (or title) of text from a file or an argument: literal, control characters escaped."""
+    return Text(printable(value, newlines=True))
 
 
 class ProgressTask:
@@ -147,6 +161,7 @@ class ProgressTask:
         self.total = total
         self.done = 0.0
         self._rich = rich_progress
+        description = printable(description)
         self._task = rich_progress.add_task(description, total=total, info="") if rich_progress else None
         self._last_print = time.monotonic()
         self._last_frac = 0.0
@@ -157,6 +172,7 @@ class ProgressTask:
 
     def update(self, completed: float, info: str | None = None) -> None:
         self.done = completed
+        info = printable(info) if info else info
         if self._rich is not None:
             self._rich.update(self._task, completed=completed, info=info or "")
             return
@@ -181,7 +197,7 @@ class Progress:
     def print(self, message: str) -> None:
         if STATE.quiet:
             return
-        (self._rich.console if self._rich is not None else err_console).print(message, markup=False)
+        (self._rich.console if self._rich is not None else err_console).print(printable(message), markup=False)
 
 
 @contextmanager

@@ -20,6 +20,7 @@ import typer
 from rich.text import Text
 
 from gmmloco_cli.common import emit, out_console
+from stages.errors import printable
 
 #: distribution name -> why it matters (shown when it is missing)
 PACKAGES: dict[str, str] = {
@@ -196,9 +197,9 @@ CHECKS: tuple[Callable[[], Check | list[Check]], ...] = (
 
 def _line(c: Check) -> Text:
     style = {"ok": "green", "warn": "yellow", "fail": "bold red"}[c.status]
-    text = Text.assemble((f"{c.status:<4}", style), f" {c.name}: {c.detail}")
+    text = Text.assemble((f"{c.status:<4}", style), printable(f" {c.name}: {c.detail}"))
     if c.fix and c.status != "ok":
-        text.append(f"  -> fix: {c.fix}")
+        text.append(printable(f"  -> fix: {c.fix}"))
     return text
 
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import typer
 
 from gmmloco_cli.common import emit, hold, log, progress
-from stages.shipped import DATASET, POLICY, shipped
+from stages.artifact import Folder, check_io, output_lock
+from stages.shipped import DATASET, POLICY, shipped, vae_file
 
 JSON_KEYS = ("runs", "successes", "success_rate", "success_ci95", "mean_goals_visited", "goals_total", "collision_rate",
              "hole_contact_rate", "fall_rate", "time_to_complete_s", "plan_seconds_p50", "plan_seconds_p95",
@@ -75,11 +76,15 @@ def eval_cmd(
     target = J.resolve_target(scenario, family_sets)
     seed_list = J.parse_seeds(seeds, num)
     out = out or Path("runs") / f"eval-{target.stem}-{mode}.h5"
-    if not scenes_only:
-        from stages.artifact import output_lock
-
+    inputs = {"--scenario": target.scenario.source if target.scenario is not None else None, "--config": config_file,
+              "--policy": policy or shipped(POLICY), "--vae": vae_file(vae) if vae else None,
+              "--dataset": dataset or shipped(DATASET)}
+    scene_dir = {"--write-scene": Folder(write_scene, (f"{target.stem}-seed*.yaml",))} if write_scene else {}
+    if scenes_only:
+        check_io(inputs=inputs, folders=scene_dir)
+    else:
         hold(output_lock(*S.outputs(out).values()))
-        S.check_outputs(out, resume=resume, force=force, rollouts=rollouts)
+        S.check_outputs(out, resume=resume, force=force, rollouts=rollouts, inputs=inputs, folders=scene_dir)
     jobs = J.expand(target, seed_list, mode=mode, start=start, dataset=dataset or shipped(DATASET))
     first = jobs[0]
     runner.resolve(parse_scenario(first.scenario, f"{target.name} seed {first.seed}"), first.seed, first.start, settings)

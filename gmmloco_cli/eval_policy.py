@@ -25,10 +25,11 @@ def eval_policy(
     from stages.config import check_option
     from stages.dataset.layout import open_dataset
     from stages.errors import UsageError
+    from stages.limits import SEED_RULE
     from stages.policy import evaluate, reference, store
 
     check_option("--num", num, ">= 1")
-    check_option("--seed", seed, ">= 0")
+    check_option("--seed", seed, SEED_RULE)
     if model not in ("scene", "scene_mjx"):
         raise UsageError(f"--model must be scene or scene_mjx, got {model!r}")
     if split not in ("valid", "train", "all"):

@@ -14,12 +14,14 @@ import typer
 
 from gmmloco_cli.common import emit, hold, log, progress, slug
 from stages import artifact
+from stages.config import check_option
 from stages.errors import UsageError
 from stages.execute import stage
 from stages.execute.store import write_rollout
 from stages.plan.scenario import load_scenario
 from stages.robot.constants import CONTROL_DT
-from stages.shipped import DATASET, POLICY
+from stages.shipped import DATASET, POLICY, shipped, vae_path
+from stages.shipped import policy_path as policy_file
 
 JSON_KEYS = ("scenario", "mode", "duration_s", "goals_reached", "goals_total", "goals_visited", "fell", "collisions",
              "step_obstacle_contacts", "step_obstacle_near_contacts", "base_pos_err_m", "base_angle_err_rad", "feet_err_m",
@@ -59,7 +61,7 @@ def execute(
     no_match_old_ref: bool = typer.Option(False, "--no-match-old-ref", help="MPC: switch off the match-old-reference reward."),
     predict_start: bool | None = typer.Option(None, "--predict-start/--no-predict-start", help="MPC: replans start from the state expected when they are applied (latency compensation) [mpc.predict_start: on]."),
     replan_on_goal: bool = typer.Option(False, "--replan-on-goal", help="MPC: also replan as soon as a goal is reached (not only every 1 s)."),
-    duration: float | None = typer.Option(None, "--duration", help="Seconds to run [open loop: the plan's length; MPC: the scenario's]."),
+    duration: float | None = typer.Option(None, "--duration", help="Seconds to run, > 0 [open loop: the plan's length; MPC: the scenario's]."),
     iterations: int | None = typer.Option(None, "--iterations", help="GMMVI iterations per plan [open loop: the scenario's; MPC: mpc.iterations, 70]."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the planner (and pushes) [0]."),
     start: str | None = typer.Option(None, "--start", help="standing, or dataset:NAME:STEP (a dataset state placed at the scenario's start)."),
@@ -74,8 +76,9 @@ def execute(
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
     """Walk the Go2 through a scenario: plan (or load a plan), track it with the policy, report and plot."""
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario)  # the scene is checked there (goals, start and goals clear of the obstacles)
     mode = "mpc" if mpc else "open_loop"
+    check_option("--duration", duration, f"(0, {stage.MAX_DURATION_S:g}]")  # as eval: leave it out for the default
     if realtime and not mpc:
         raise UsageError("--realtime needs --mpc")
     if realtime and delay is not None:
@@ -90,15 +93,18 @@ def execute(
     else:
         options["iterations"] = iterations
     cfg = stage.resolve_config(sc, mode=mode, config_file=config_file, sets=sets, options=options)
+    ex, pcfg = cfg["execute"], cfg["plan"]
     out = out or default_out(sc.name, mode)
+    plot_label = "--plot" if plot is not None else "the top-view plot (--plot; default: --out with .png)"
     plot = plot or out.with_suffix(".png")
     err_plot = plot.with_name(plot.stem + "-errors.png")
+    artifact.check_io(
+        inputs={"--scenario": sc.source, "--config": config_file, "--plan": plan_path, "--policy": policy_file(policy_path),
+                "--vae": vae_path(stage.vae_choice(ex, sc))[0], "--dataset": dataset or shipped(DATASET)},
+        outputs={"--out": out, plot_label: plot, "the tracking-error plot (<plot>-errors.png)": err_plot, "--video": video},
+        force=force)
     hold(artifact.output_lock(out, plot, err_plot, video))
-    for p in (out, plot, err_plot, video):
-        if p is not None:
-            artifact.check_output(p, force)
     inputs = stage.load_inputs(sc, cfg, policy=policy_path, plan=plan_path, dataset=dataset)
-    ex, pcfg = cfg["execute"], cfg["plan"]
     if mode == "mpc":
         m = ex["mpc"]
         delay_text = m["delay_mode"] if m["delay_mode"] != "fixed" else f"{m['delay']} steps"

@@ -28,10 +28,14 @@ def gen_dataset(
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
 ) -> None:
     """Simulate the Go2 walking under random commands (thesis 3.1, Table A.1) and record a dataset."""
+    from stages import artifact
     from stages import config as C
     from stages.dataset import generate
     from stages.dataset.defaults import default_config
+    from stages.dataset.store import parts_dir
 
+    artifact.check_io(inputs={"--config": config}, outputs={"--out": out},  # existence: generate.run (--resume)
+                      folders={"the parts folder (--out with .parts)": artifact.Folder(parts_dir(out))})
     C.check_option("--num-trajectories", num_trajectories, ">= 1")
     C.check_option("--duration", duration, "> 0")
     C.check_option("--workers", workers, ">= 0")

@@ -1,5 +1,8 @@
 """``gmmloco info PATH...``: print an artifact's manifest (and a summary of its contents), or with
-``--verify`` check every dataset against the manifest's payload checksums (one line per file)."""
+``--verify`` check every dataset and root attribute against the manifest's payload checksums (one line
+per file). Every path is reported, the valid ones too; the exit code is the worst of them (3 for a bad
+artifact). Text from the file (the command line, config values) is printed with control characters
+escaped."""
 
 from __future__ import annotations
 
@@ -8,9 +11,8 @@ from typing import Any
 
 import typer
 from rich.table import Table
-from rich.text import Text
 
-from gmmloco_cli.common import _fmt, emit, err_console, flatten, out_console
+from gmmloco_cli.common import _fmt, cell, emit, err_console, error_line, flatten, out_console
 
 
 def _contents(path: Path) -> dict[str, str]:
@@ -33,14 +35,31 @@ def _payload_summary(m: Any) -> dict[str, Any] | None:
 
 
 def verify(path: Path, kind: str | None = None) -> dict[str, Any]:
-    """Open ``path`` (kind/schema checked) and verify every dataset -> {path, kind, datasets, verified}.
-    ``verified`` is None for an artifact without checksums. ArtifactError on any mismatch."""
-    from stages.artifact import open_artifact, verify_payload
+    """Open ``path`` (kind/schema/links checked) and verify every dataset and root attribute -> {path, kind,
+    datasets, attributes, verified}. ``verified`` is False for an artifact without checksums, ``attributes``
+    None where its checksums do not cover the root attributes; a VAE's model_id (which covers its
+    model_config) is checked too. ArtifactError on any mismatch."""
+    from stages.artifact import open_artifact, verify_attributes, verify_payload
 
     with open_artifact(path, kind, verify=False) as a:
         n = verify_payload(a.h5, a.manifest, path)
-        return {"path": str(path), "kind": a.manifest.kind, "schema_version": a.manifest.schema_version,
-                "verified": n is not None, "datasets": n, "payload": _payload_summary(a.manifest)}
+        attrs = verify_attributes(a.h5, a.manifest, path)
+        m = a.manifest
+    if m.kind == "vae":
+        from stages.vae.store import read_vae
+
+        read_vae(path)
+    return {"path": str(path), "kind": m.kind, "schema_version": m.schema_version,
+            "verified": n is not None, "datasets": n, "attributes": attrs, "payload": _payload_summary(m)}
+
+
+def _verified_text(r: dict[str, Any]) -> str:
+    if not r["verified"]:
+        return "no checksums to verify (written before gmmloco stored them)"
+    attrs = (f"{r['attributes']} root attributes verified" if r["attributes"] is not None else
+             "root attributes not covered (written before gmmloco stored their checksums"
+             + ("; its model_id, which covers model_config, checked" if r["kind"] == "vae" else "") + ")")
+    return f"{r['datasets']} datasets verified, {attrs}"
 
 
 def _show(path: Path, kind: str | None, as_json: bool) -> dict[str, Any]:
@@ -68,20 +87,20 @@ def _show(path: Path, kind: str | None, as_json: bool) -> dict[str, Any]:
     }
     if as_json:
         return data
-    table = Table(title=Text(f"{path} ({m.kind} v{m.schema_version})"), show_header=False, title_justify="left")
+    table = Table(title=cell(f"{path} ({m.kind} v{m.schema_version})"), show_header=False, title_justify="left")
     table.add_column("key", style="bold")
     table.add_column("value", overflow="fold")
     for k in ("created_at", "package_version", "git_commit", "git_dirty", "command", "seed"):
-        table.add_row(k, Text(_fmt(data[k])))
+        table.add_row(k, cell(_fmt(data[k])))
     for i, inp in enumerate(m.inputs):
-        table.add_row(Text(f"input[{inp.get('role', i)}]"),
-                      Text(f"{inp.get('kind', '?')} {inp['path']} sha256:{inp['sha256'][:12]}"))
+        table.add_row(cell(f"input[{inp.get('role', i)}]"),
+                      cell(f"{inp.get('kind', '?')} {inp['path']} sha256:{inp['sha256'][:12]}"))
     p = data["payload"]
-    table.add_row("payload", Text(f"{p['datasets']} datasets, sha256:{p['sha256'][:12]} (`gmmloco info --verify` "
+    table.add_row("payload", cell(f"{p['datasets']} datasets, sha256:{p['sha256'][:12]} (`gmmloco info --verify` "
                                   "checks them)" if p else "no checksums (written before gmmloco stored them)"))
     for section in ("metrics", "config", "environment", "contents"):
         for k, v in flatten(data[section]).items():
-            table.add_row(Text(f"{section}.{k}"), Text(_fmt(v)))
+            table.add_row(cell(f"{section}.{k}"), cell(_fmt(v)))
     out_console.print(table)
     return data
 
@@ -99,7 +118,7 @@ def info(
 ) -> None:
     """Show an artifact's manifest: kind, schema, provenance, config, inputs, metrics; or --verify it."""
     from stages.artifact import SCHEMA_VERSIONS
-    from stages.errors import GmmlocoError, UsageError
+    from stages.errors import ArtifactError, GmmlocoError, UsageError
 
     if kind is not None and kind not in SCHEMA_VERSIONS:
         raise UsageError(f"--kind must be one of {', '.join(SCHEMA_VERSIONS)}, got {kind!r}")
@@ -107,19 +126,23 @@ def info(
     code = 0
     for path in paths:
         try:
-            if verify_payload:
-                r = verify(path, kind)
-                if not as_json:
-                    what = (f"{r['datasets']} datasets verified" if r["verified"] else
-                            "no checksums to verify (written before gmmloco stored them)")
-                    out_console.print(Text(f"ok {path}: {r['kind']} v{r['schema_version']}, {what}"))
-            else:
-                r = _show(path, kind, as_json)
+            try:
+                if verify_payload:
+                    r = verify(path, kind)
+                    if not as_json:
+                        out_console.print(cell(f"ok {path}: {r['kind']} v{r['schema_version']}, {_verified_text(r)}"))
+                else:
+                    r = _show(path, kind, as_json)
+            except (OSError, ValueError, TypeError, KeyError, AttributeError, RecursionError) as exc:
+                # a file this gmmloco cannot make sense of is a bad artifact of this path, not a crash of info
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                raise ArtifactError(f"{path} cannot be read as a gmmloco artifact ({type(exc).__name__}: {first}); "
+                                    "restore it from a copy or make it again") from exc
             results.append(r)
         except GmmlocoError as exc:
             if len(paths) == 1:
                 raise
-            err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)))
+            err_console.print(error_line(str(exc)))
             results.append({"path": str(path), "error": str(exc), "exit_code": exc.exit_code})
             code = max(code, exc.exit_code)
     if as_json:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from gmmloco_cli.common import emit, hold, log, progress, warn
+from gmmloco_cli.common import cell, emit, hold, log, progress
 from stages.shipped import DATASET, shipped, vae_path
 
 
@@ -42,30 +42,6 @@ def vae_choice(vae: str | None, scenario_vae: str | None, config_file: Path | No
     return given[0][1] if given else (scenario_vae or "autoregressive")
 
 
-def goal_warnings(sc) -> list[str]:
-    """Goals (and the start) that lie inside an obstacle of the scenario: the plan cannot reach them."""
-    import numpy as np
-
-    from stages.execute.scene import Circle, Rect, inside
-
-    shapes = [(f"obstacles.circles[{i}]", Circle(c[0], c[1], r)) for i, (c, r) in enumerate(sc.circles)]
-    shapes += [(f"obstacles.rectangles[{i}]", Rect(c[0], c[1], size[0], size[1], yaw))
-               for i, (c, size, yaw) in enumerate(sc.rectangles)]
-    points = [("goals.end", sc.goal_end), ("goals.mid", sc.goal_mid), ("start.xy", sc.start_xy)]
-    points += [(f"goals.sequence[{i}]", g) for i, g in enumerate(sc.goal_sequence)]
-    out = []
-    for name, xy in points:
-        if xy is None:
-            continue
-        for shape_name, shape in shapes:
-            if bool(inside(shape, np.asarray(xy, float)[None])[0]):
-                what = "the robot cannot start" if name == "start.xy" else "the plan cannot reach it"
-                out.append(f"{name} ({xy[0]:g}, {xy[1]:g}) lies inside {shape_name} of scenario {sc.source}; "
-                           f"{what} (move it out of the obstacle)")
-                break
-    return out
-
-
 def _list(as_json: bool) -> None:
     from stages.plan.scenario import builtin_paths, load_scenario_file
 
@@ -88,7 +64,7 @@ def _list(as_json: bool) -> None:
     for col in ("id", "name", "thesis", "horizon_s", "iterations", "obstacles", "step_obstacles", "goals"):
         t.add_column(col)
     for r in rows:
-        t.add_row(*(json.dumps(r[c]) if isinstance(r[c], dict) else str(r[c]) for c in
+        t.add_row(*(cell(json.dumps(r[c]) if isinstance(r[c], dict) else str(r[c])) for c in
                     ("id", "name", "thesis", "horizon_s", "iterations", "obstacles", "step_obstacles", "goals")))
     out_console.print(t)
 
@@ -126,31 +102,30 @@ def plan(
         return
     if scenario is None:
         raise UsageError("--scenario is required (a built-in id such as wall_gap, or a file); see --list-scenarios")
-    from stages import artifact
+    from stages import artifact, limits
     from stages import config as C
     from stages.plan import stage
     from stages.plan.scenario import load_scenario
 
-    for name, value, rule in (("--horizon", horizon, "> 0"), ("--iterations", iterations, ">= 1"),
-                              ("--components", components, ">= 1"), ("--samples", samples, ">= 2"),
-                              ("--seed", seed, ">= 0"), ("--eval", eval_starts, ">= 1"),
+    for name, value, rule in (("--horizon", horizon, f"(0, {limits.MAX_HORIZON_S:g}]"),
+                              ("--iterations", iterations, f"int [1, {limits.MAX_ITERATIONS}]"),
+                              ("--components", components, f"int [1, {limits.MAX_COMPONENTS}]"),
+                              ("--samples", samples, f"int [2, {limits.MAX_SAMPLES}]"),
+                              ("--seed", seed, limits.SEED_RULE), ("--eval", eval_starts, ">= 1"),
                               ("--eval-goals", eval_goals, ">= 1"), ("--eval-seeds", eval_seeds, ">= 1")):
         C.check_option(name, value, rule)
-    sc = load_scenario(scenario)
-    for message in goal_warnings(sc):
-        warn(message)
+    sc = load_scenario(scenario)  # the scene is checked there (goals, start and goals clear of the obstacles)
     if eval_starts is None:
         out = out or Path("plan.h5")
-    for p in (out, plot):
-        if p is not None:
-            artifact.check_output(p, force)
     vae_file, vae_label = vae_path(vae_choice(vae, sc.vae, config_file, sets))
+    ds = dataset if dataset is not None else shipped(DATASET)
+    artifact.check_io(inputs={"--scenario": sc.source, "--config": config_file, "--vae": vae_file, "--dataset": ds},
+                      outputs={"--out": out, "--plot": plot}, force=force)
     hold(artifact.output_lock(out, plot))
     model = load_vae(vae_file)
     options = {"horizon_s": horizon, "iterations": iterations, "components": components, "samples": samples,
                "seed": seed, "vae": vae_label}
     cfg = stage.resolve_config(sc, model.kind, config_file=config_file, sets=sets, options=options)
-    ds = dataset if dataset is not None else shipped(DATASET)
     if eval_starts is not None:
         _evaluate(cfg, model, sc, eval_starts, eval_goals, eval_seeds, ds, out, plot, force, as_json, vae_label, vae_file)
         return
@@ -197,9 +172,9 @@ def _replot(path: Path, plot: Path | None, force: bool, as_json: bool) -> None:
 
     if plot is None:
         raise UsageError("--replot needs --plot PNG (the file to draw)")
-    from stages.artifact import check_output, output_lock
+    from stages.artifact import check_io, output_lock
 
-    check_output(plot, force)
+    check_io(inputs={"--replot": path}, outputs={"--plot": plot}, force=force)
     hold(output_lock(plot))
     p = read_plan(path)
     sc = parse_scenario(p["scenario"], f"{path}:scenario")

@@ -32,13 +32,14 @@ def train_policy(
     from stages import artifact
     from stages import config as C
     from stages.errors import UsageError
+    from stages.limits import SEED_RULE
     from stages.policy import config as PC
     from stages.policy import planned, reference, store, train
 
     C.check_option("--time-limit", time_limit, "> 0")
     C.check_option("--timesteps", timesteps, ">= 1")
     C.check_option("--num-envs", num_envs, ">= 1")
-    C.check_option("--seed", seed, ">= 0")
+    C.check_option("--seed", seed, SEED_RULE)
     t0 = time.monotonic()
     resumed = None
     base = PC.default_config()
@@ -56,8 +57,11 @@ def train_policy(
         if cfg["env"]["lookahead"] != resumed.config["env"]["lookahead"]:
             raise UsageError("--resume: env.lookahead differs from the resumed policy's (observation size)")
     in_place = resume is not None and Path(resume).resolve() == Path(out).resolve()
-    artifact.check_output(out, force or in_place)
     png = plot if plot is not None else out.with_name(out.stem + "_curves.png")
+    artifact.check_output(out, force or in_place)
+    artifact.check_io(inputs={"--dataset": dataset, "--config": config_file, "--resume": resume, "--references": references},
+                      outputs={"--out": out, "--plot" if plot is not None else "the curve plot (<out>_curves.png)": png},
+                      same=[("--resume", "--out")])
     hold(artifact.output_lock(out, png))
     resume_sha = artifact.sha256_file(resume) if resume is not None else None
 

@@ -19,18 +19,20 @@ def _plots_dir(out: Path, plots: Path | None) -> Path:
     return plots if plots is not None else out.with_name(out.stem + "_plots")
 
 
-def _check_plots(folder: Path, force: bool) -> None:
-    """Refuse (before any work) to overwrite a plots folder's metrics.json without --force."""
+def _check_plots(folder: Path, force: bool, inputs: dict[str, Path | None], outputs: dict[str, Path | None]) -> None:
+    """Refuse (before any work) to overwrite a plots folder's metrics.json without --force, or to write a
+    PNG or metrics.json over an input or another output (stages.paths.check_io)."""
     from stages import artifact
     from stages.errors import OutputExistsError, UsageError
 
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"--plots {folder} is a file; give a folder for the PNGs and metrics.json")
     metrics = folder / "metrics.json"
-    if metrics.exists() and not force:
+    if metrics.exists() and not force and artifact.output_problem(metrics) is None:
         raise OutputExistsError(f"{metrics} already exists (from an earlier evaluation); pass --force to "
                                 "overwrite it, or --plots DIR for another folder")
-    artifact.check_output(metrics, True)
+    artifact.check_output(metrics, True)  # not a device, FIFO or folder
+    artifact.check_io(inputs=inputs, outputs=outputs, folders={"--plots": artifact.Folder(folder, ("metrics.json", "*.png"))})
 
 
 def _write_outputs(model: str, cfg: dict, curves: dict, plot: dict, metrics: dict, folder: Path) -> dict:
@@ -98,6 +100,7 @@ def train_vae(
     """Train a motion VAE on a dataset; writes the VAE artifact, PNG figures and metrics."""
     from stages import artifact, config
     from stages.errors import UsageError
+    from stages.limits import SEED_RULE
     from stages.vae import kinds, run, store
 
     kind = kinds.get(model)
@@ -109,16 +112,17 @@ def train_vae(
     config.check_option("--iterations", iterations, ">= 1")
     config.check_option("--num-trajectories", num_trajectories, ">= 0")
     config.check_option("--batch-size", batch_size, ">= 1")
-    config.check_option("--seed", seed, ">= 0")
-    if not dataset.exists():
+    config.check_option("--seed", seed, SEED_RULE)
+    if artifact.what_is(dataset) == "does not exist":
         from stages.errors import ArtifactError
 
         raise ArtifactError(f"dataset {dataset} does not exist; make one with `gmmloco gen-dataset`")
     artifact.check_output(out, force)
     plots_dir = _plots_dir(out, plots)
-    _check_plots(plots_dir, force)
-    hold(artifact.output_lock(out, plots_dir / "metrics.json"))
     ckpt = store.checkpoint_path(out)
+    _check_plots(plots_dir, force, inputs={"--dataset": dataset, "--config": config_file},
+                 outputs={"--out": out, "the checkpoint (<out>.ckpt.h5)": ckpt})
+    hold(artifact.output_lock(out, plots_dir / "metrics.json"))
     options = {
         "seed": seed,
         "data.num_trajectories": num_trajectories,
@@ -199,9 +203,9 @@ def eval_vae(
         if not s.startswith("eval."):
             raise UsageError(f"eval-vae --set only takes eval.* keys, got {clip(s)}")
     plots_dir = _plots_dir(vae, plots)
-    _check_plots(plots_dir, force)
+    _check_plots(plots_dir, force, inputs={"VAE": vae, "--dataset": dataset}, outputs={})
     stored = store.read_vae(vae)
-    if not dataset.exists():
+    if artifact.what_is(dataset) == "does not exist":
         from stages.errors import ArtifactError
 
         raise ArtifactError(f"dataset {dataset} does not exist")

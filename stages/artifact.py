@@ -16,13 +16,20 @@ is a :class:`~stages.errors.DiskFullError` naming the device and the file.
 
 Payload checksums: the manifest's ``payload`` records the sha256 of every HDF5 dataset in the file
 (``entries``: path -> sha256 of dtype, shape and the decoded values) and one ``sha256`` over those
-entries. Attributes (the manifest itself included) are not covered, so a manifest can be amended without
-touching the data. :func:`open_artifact` verifies them: every dataset at open for the small kinds, and for
-``dataset`` artifacts each dataset when it is read (plus the list of entries at open), so opening a large
-dataset to read one trajectory stays cheap. A mismatch, a missing or an unlisted entry is an
-:class:`~stages.errors.ArtifactError` naming the file and the entry. Artifacts written before checksums
-existed (no ``payload``) load as before, unverified and without a warning; ``gmmloco info --verify``
-reports them as "no checksum".
+entries, and (``attributes``, in artifacts written since issue #38) the sha256 of every root attribute
+but the manifest itself (``model_config``, ``scenario``, ``kind`` ...), so a manifest can still be amended
+without touching the data. :func:`open_artifact` verifies them: the root attributes and every dataset at
+open for the small kinds, and for ``dataset`` artifacts each dataset when it is read (plus the list of
+entries and the root attributes at open), so opening a large dataset to read one trajectory stays cheap.
+A mismatch, a missing or an unlisted entry is an :class:`~stages.errors.ArtifactError` naming the file and
+the entry. Artifacts written before checksums existed (no ``payload``, or no ``attributes`` in it) load as
+before, unverified where nothing is recorded and without a warning; ``gmmloco info --verify`` reports them
+as "no checksum" / "root attributes not covered". Attributes of groups and datasets are not covered.
+
+Every open also checks the manifest's schema (the type of each field, the keys of ``inputs`` and
+``payload``; :func:`check_manifest`) and that the file holds hard links only: soft, external and
+dangling links (which gmmloco never writes, and which would let a checked file read data from elsewhere)
+are an :class:`~stages.errors.ArtifactError`.
 
 Output locks (:func:`output_lock`, from :mod:`stages.locks`) keep a second process from writing the
 same output while a stage runs.
@@ -49,8 +56,10 @@ import h5py
 import numpy as np
 
 from stages import __version__
+from stages.config import nesting_depth
 from stages.errors import ArtifactError, DiskFullError, OutputExistsError, UsageError, disk_full, is_disk_full
 from stages.locks import lock_path, output_lock  # noqa: F401 - re-exported: stages use artifact.output_lock
+from stages.paths import Folder, check_io, check_output, output_problem, what_is  # noqa: F401 - re-exported
 
 MANIFEST_ATTR = "gmmloco_manifest"
 PAYLOAD_SCHEME = "sha256-datasets-v1"
@@ -100,15 +109,74 @@ class Manifest:
 
     @classmethod
     def from_json(cls, text: str) -> Manifest:
-        data = json.loads(text)
-        if not isinstance(data, dict):
-            raise ValueError("manifest is not a JSON object")
-        fields = {f.name for f in dataclasses.fields(cls)}
-        optional = {"payload"}
-        missing = fields - optional - set(data)
-        if missing:
-            raise ValueError(f"manifest lacks {sorted(missing)}")
-        return cls(**{k: data[k] for k in fields if k in data})
+        """Parse and check (:func:`check_manifest`) a manifest; ValueError saying what is wrong."""
+        try:
+            data = json.loads(text)
+        except RecursionError:
+            raise ValueError("it is nested too deeply to be a manifest") from None
+        check_manifest(data)
+        return cls(**{f.name: data[f.name] for f in dataclasses.fields(cls) if f.name in data})
+
+
+#: the manifest's fields and their JSON types (``None``: null allowed); ``payload`` may be absent
+_MANIFEST_TYPES: dict[str, tuple[type, ...]] = {
+    "kind": (str,), "schema_version": (int,), "created_at": (str,), "package_version": (str,),
+    "git_commit": (str, type(None)), "git_dirty": (bool, type(None)), "command": (str,), "seed": (int, type(None)),
+    "config": (dict,), "inputs": (list,), "metrics": (dict,), "environment": (dict,), "payload": (dict, type(None)),
+}
+_INPUT_TYPES = {"role": (str,), "path": (str,), "sha256": (str,)}
+_INPUT_OPTIONAL = {"kind": (str,), "payload_sha256": (str, type(None))}
+_PAYLOAD_TYPES = {"scheme": (str,), "sha256": (str,), "datasets": (int,), "entries": (dict,)}
+_PAYLOAD_OPTIONAL = {"attributes": (dict,), "added": (dict,)}
+#: deeper JSON than this is no manifest (and would overflow recursive readers such as ``info``)
+MAX_MANIFEST_DEPTH = 100
+
+
+def _json_type(value: Any) -> str:
+    for t, name in ((bool, "a boolean"), (int, "an integer"), (float, "a number"), (str, "a string"),
+                    (list, "a list"), (dict, "an object"), (type(None), "null")):
+        if isinstance(value, t):
+            return name
+    return type(value).__name__
+
+
+def _check_fields(data: dict, types: Mapping[str, tuple[type, ...]], where: str, *, required: bool = True) -> None:
+    for key, allowed in types.items():
+        if key not in data:
+            if required:
+                raise ValueError(f"{where} lacks '{key}'")
+            continue
+        v = data[key]
+        ok = isinstance(v, allowed) and not (isinstance(v, bool) and bool not in allowed)
+        if not ok:
+            want = " or ".join(_json_type(t()) if t is not type(None) else "null" for t in allowed)
+            raise ValueError(f"{where} '{key}' must be {want}, got {_json_type(v)}")
+
+
+def check_manifest(data: Any) -> None:
+    """The one schema check of a manifest as read from a file: every field present with its JSON type,
+    every input with role, path and sha256, a payload (if any) with scheme, sha256, datasets and string
+    entries, and no deeper nesting than :data:`MAX_MANIFEST_DEPTH`. ValueError saying what is wrong."""
+    if not isinstance(data, dict):
+        raise ValueError(f"it is {_json_type(data)}, not a JSON object")
+    if nesting_depth(data, MAX_MANIFEST_DEPTH) > MAX_MANIFEST_DEPTH:
+        raise ValueError(f"it is nested more than {MAX_MANIFEST_DEPTH} levels deep")
+    _check_fields(data, {k: v for k, v in _MANIFEST_TYPES.items() if k != "payload"}, "its field")
+    _check_fields(data, {"payload": _MANIFEST_TYPES["payload"]}, "its field", required=False)
+    for i, entry in enumerate(data["inputs"]):
+        where = f"its inputs[{i}]"
+        if not isinstance(entry, dict):
+            raise ValueError(f"{where} must be an object, got {_json_type(entry)}")
+        _check_fields(entry, _INPUT_TYPES, where)
+        _check_fields(entry, _INPUT_OPTIONAL, where, required=False)
+    payload = data.get("payload")
+    if payload is not None:
+        _check_fields(payload, _PAYLOAD_TYPES, "its payload")
+        _check_fields(payload, _PAYLOAD_OPTIONAL, "its payload", required=False)
+        for key in ("entries", "attributes"):
+            bad = [k for k, v in payload.get(key, {}).items() if not isinstance(v, str)]
+            if bad:
+                raise ValueError(f"its payload {key} '{bad[0]}' must be a sha256 string")
 
 
 def _json_default(obj: Any) -> Any:
@@ -206,21 +274,6 @@ def make_manifest(
 # ----------------------------------------------------------------------------------------------
 
 
-def check_output(path: str | Path, force: bool) -> Path:
-    """Fail early (before any work) if ``path`` exists and ``force`` is false, or cannot be written."""
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"{p} is a directory; give a file path for the output (for example {p / 'out.h5'})")
-    if p.exists() and not force:
-        raise OutputExistsError(f"{p} already exists; pass --force to overwrite it")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UsageError(f"cannot write {p}: {parent} is not a directory")
-    if parent.exists() and not os.access(parent, os.W_OK):
-        raise UsageError(f"cannot write {p}: no write permission in {parent}")
-    return p
-
-
 def _fsync_dir(folder: Path) -> None:
     with contextlib.suppress(OSError):
         fd = os.open(folder, os.O_RDONLY)
@@ -261,6 +314,9 @@ def atomic_path(path: str | Path, *, force: bool = False) -> Iterator[Path]:
             if is_disk_full(exc):
                 raise disk_full(target, exc) from exc
             raise
+        problem = output_problem(target)  # a device, FIFO or folder that appeared while we worked
+        if problem is not None:
+            raise UsageError(f"cannot write {target}: it {problem}, not a regular file; nothing was replaced")
         if target.exists() and not force:  # appeared while we worked
             raise OutputExistsError(f"{target} already exists; pass --force to overwrite it")
         os.replace(tmp, target)
@@ -299,9 +355,9 @@ def create(path: str | Path, manifest: Manifest, *, force: bool = False) -> Iter
 def finish(h5: h5py.File, manifest: Manifest) -> None:
     """Record the payload checksums in ``manifest`` and write it (and kind, schema) as root attributes;
     the last step of every artifact writer, when all datasets are written."""
-    manifest.payload = payload_record(payload_digests(h5))
     h5.attrs["kind"] = manifest.kind
     h5.attrs["schema_version"] = manifest.schema_version
+    manifest.payload = payload_record(payload_digests(h5), attribute_digests(h5))
     h5.attrs[MANIFEST_ATTR] = manifest.to_json()
 
 
@@ -354,9 +410,43 @@ def payload_root(entries: Mapping[str, str]) -> str:
     return h.hexdigest()
 
 
-def payload_record(entries: Mapping[str, str]) -> dict[str, Any]:
-    return {"scheme": PAYLOAD_SCHEME, "sha256": payload_root(entries), "datasets": len(entries),
-            "entries": dict(sorted(entries.items()))}
+def attribute_digests(h5: h5py.File) -> dict[str, str]:
+    """{root attribute name: sha256 of its value} of every root attribute but the manifest."""
+    return {name: array_digest(h5.attrs[name]) for name in sorted(h5.attrs) if name != MANIFEST_ATTR}
+
+
+def payload_record(entries: Mapping[str, str], attributes: Mapping[str, str] | None = None) -> dict[str, Any]:
+    record = {"scheme": PAYLOAD_SCHEME, "sha256": payload_root(entries), "datasets": len(entries),
+              "entries": dict(sorted(entries.items()))}
+    if attributes is not None:
+        record["attributes"] = dict(sorted(attributes.items()))
+    return record
+
+
+def verify_attributes(h5: h5py.File, m: Manifest, path: str | Path) -> int | None:
+    """Check the root attributes against the manifest's ``payload.attributes``: the number checked, or None
+    if the artifact records none (written before they were covered). ArtifactError on a mismatch, a
+    missing or an unlisted attribute."""
+    record = (m.payload or {}).get("attributes")
+    if record is None:
+        return None
+    names = [n for n in h5.attrs if n != MANIFEST_ATTR]
+    for name in sorted(set(record) - set(names)):
+        raise ArtifactError(f"{path} is incomplete: it lacks the root attribute '{name}', which its manifest "
+                            f"lists; {_remedy(path, m.kind)}")
+    for name in sorted(set(names) - set(record)):
+        raise ArtifactError(f"{path} has a root attribute '{name}' that its manifest does not list (the file "
+                            f"was modified after it was written); {_remedy(path, m.kind)}")
+    for name in sorted(names):
+        try:
+            value = h5.attrs[name]
+        except (OSError, ValueError, TypeError, KeyError) as exc:
+            raise ArtifactError(f"{path} is corrupt: its root attribute '{name}' cannot be read; "
+                                f"{_remedy(path, m.kind)}") from exc
+        if array_digest(value) != record[name]:
+            raise ArtifactError(f"{path} is corrupt: its root attribute '{name}' does not match its checksum "
+                                f"(damaged or edited since it was written); {_remedy(path, m.kind)}")
+    return len(names)
 
 
 def _remedy(path: str | Path, kind: str | None = None) -> str:
@@ -365,9 +455,10 @@ def _remedy(path: str | Path, kind: str | None = None) -> str:
     return "restore it from a copy or make it again"
 
 
-def _check_entries(h5: h5py.File, m: Manifest, path: str | Path) -> dict[str, str]:
+def _check_entries(h5: h5py.File, m: Manifest, path: str | Path, names: list[str] | None = None) -> dict[str, str]:
     """The manifest's payload entries after checking their root hash and that the file holds exactly
-    those datasets (names only: cheap). ArtifactError naming a missing or unlisted entry."""
+    those datasets (names only: cheap; ``names``: :func:`hard_links` of the file, if already walked).
+    ArtifactError naming a missing or unlisted entry."""
     payload = m.payload or {}
     entries = payload.get("entries")
     if payload.get("scheme") != PAYLOAD_SCHEME or not isinstance(entries, dict):
@@ -376,8 +467,8 @@ def _check_entries(h5: h5py.File, m: Manifest, path: str | Path) -> dict[str, st
     if payload_root(entries) != payload.get("sha256"):
         raise ArtifactError(f"{path} has a corrupt manifest (its payload entries do not match their checksum); "
                             f"{_remedy(path, m.kind)}")
-    names: list[str] = []
-    h5.visit(names.append)  # names only: much faster than visititems on files with thousands of datasets
+    if names is None:
+        names = hard_links(h5, path, m.kind)
     parents = {n.rsplit("/", 1)[0] for n in names if "/" in n}
     leaves = {n for n in names if n not in parents}
     present = {n for n in leaves if n in entries or h5.get(n, getclass=True) is h5py.Dataset}
@@ -398,6 +489,7 @@ def verify_payload(h5: h5py.File, m: Manifest, path: str | Path) -> int | None:
     None if the artifact has no checksums (written before they existed). ArtifactError on a mismatch."""
     if m.payload is None:
         return None
+    verify_attributes(h5, m, path)
     entries = _check_entries(h5, m, path)
     for name, digest in entries.items():
         _check_value(path, m.kind, name, _read(h5, name, path, m.kind), digest)
@@ -429,7 +521,7 @@ def add_payload_checksums(path: str | Path) -> dict[str, Any]:
         shutil.copyfile(path, tmp)
         with h5py.File(tmp, "r+") as h5:
             entries = payload_digests(h5, path)
-            record = payload_record(entries)
+            record = payload_record(entries, attribute_digests(h5))
             record["added"] = {"at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                                "file_sha256_before": before, "by": "stages.artifact.add_payload_checksums"}
             m.payload = record
@@ -447,10 +539,11 @@ def add_payload_checksums(path: str | Path) -> dict[str, Any]:
 
 def _open_h5(path: str | Path) -> h5py.File:
     p = Path(path)
-    if not p.exists():
+    problem = what_is(p)
+    if problem == "does not exist":
         raise ArtifactError(f"{p} does not exist")
-    if p.is_dir():
-        raise ArtifactError(f"{p} is a directory, not an artifact file")
+    if problem is not None:  # never opened: a FIFO would block, a device be read forever
+        raise ArtifactError(f"{p} {problem}, not an artifact file")
     try:
         if not h5py.is_hdf5(p):
             raise ArtifactError(f"{p} is not an HDF5 file (corrupt, truncated or not a gmmloco artifact)")
@@ -461,20 +554,62 @@ def _open_h5(path: str | Path) -> h5py.File:
         raise ArtifactError(f"{p} cannot be read as HDF5 (corrupt or truncated?): {exc}") from exc
 
 
+_LINK_NAMES = {h5py.h5l.TYPE_SOFT: "a soft link", h5py.h5l.TYPE_EXTERNAL: "an external link"}
+
+
+def hard_links(h5: h5py.File, path: str | Path, kind: str | None = None) -> list[str]:
+    """The names of every link in the file (one walk, names only). ArtifactError on a soft, external or
+    dangling link: gmmloco writes none, and one would make a checked file read data from elsewhere."""
+    names: list[str] = []
+    bad: list[tuple[str, int]] = []
+
+    def visit(name: bytes, info: Any) -> None:
+        text = name.decode(errors="replace")
+        names.append(text)
+        if info.type != h5py.h5l.TYPE_HARD:
+            bad.append((text, info.type))
+
+    try:
+        h5.id.links.visit(visit, info=True)
+    except (KeyError, RuntimeError, ValueError, OSError) as exc:
+        raise ArtifactError(f"{path} is corrupt: its links cannot be walked ({exc}); {_remedy(path, kind)}") from exc
+    if bad:
+        name, link_type = bad[0]
+        link = h5.get(name, getlink=True)
+        target = (f"{link.filename}:{link.path}" if isinstance(link, h5py.ExternalLink) else
+                  getattr(link, "path", "?"))
+        try:
+            dangling = "" if name in h5 else ", which does not exist"
+        except (KeyError, RuntimeError, ValueError, OSError):
+            dangling = ", which cannot be opened"
+        what = _LINK_NAMES.get(link_type, "a user-defined link")
+        raise ArtifactError(f"{path} holds '{name}', {what} (to {target}{dangling}); gmmloco artifacts hold hard "
+                            f"links only (the file was modified after it was written); {_remedy(path, kind)}")
+    return names
+
+
 def _manifest_of(h5: h5py.File, path: str | Path) -> Manifest:
     raw = h5.attrs.get(MANIFEST_ATTR)
     if raw is None:
         raise ArtifactError(f"{path} is an HDF5 file without a gmmloco manifest (not a gmmloco artifact)")
+    if isinstance(raw, bytes | np.bytes_):
+        raw = bytes(raw).decode(errors="replace")
+    if not isinstance(raw, str):
+        shape = f" {np.shape(raw)}" if np.ndim(raw) else ""
+        raise ArtifactError(f"{path} has a corrupt manifest: it is a{shape} {np.asarray(raw).dtype} value, not a "
+                            f"JSON string; {_remedy(path)}")
     try:
-        return Manifest.from_json(raw if isinstance(raw, str) else raw.decode())
+        return Manifest.from_json(raw)
     except (ValueError, TypeError) as exc:
-        raise ArtifactError(f"{path} has a corrupt manifest: {exc}") from exc
+        raise ArtifactError(f"{path} has a corrupt manifest: {exc}; {_remedy(path)}") from exc
 
 
 def read_manifest(path: str | Path) -> Manifest:
-    """The manifest of any artifact (no kind check)."""
+    """The manifest of any artifact (no kind check; links and the manifest's schema are checked)."""
     with _open_h5(path) as h5:
-        return _manifest_of(h5, path)
+        m = _manifest_of(h5, path)
+        hard_links(h5, path, m.kind)
+        return m
 
 
 def _check_kind(m: Manifest, path: str | Path, kind: str | tuple[str, ...] | None) -> None:
@@ -576,10 +711,12 @@ def open_artifact(path: str | Path, kind: str | tuple[str, ...] | None = None, *
     try:
         m = _manifest_of(h5, path)
         _check_kind(m, path, kind)
+        names = hard_links(h5, path, m.kind)
         entries = None
         if verify and m.payload is not None:
+            verify_attributes(h5, m, path)
             if m.kind in LAZY_VERIFY_KINDS:
-                entries = _check_entries(h5, m, path)
+                entries = _check_entries(h5, m, path, names)
             else:
                 verify_payload(h5, m, path)
     except BaseException:
@@ -644,5 +781,17 @@ def save_json_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
 
 
 def load_json_attr(obj: h5py.HLObject, key: str) -> Any:
+    """The JSON value of attribute ``key`` (KeyError if absent); ArtifactError if it is not JSON text."""
     raw = obj.attrs[key]
-    return json.loads(raw if isinstance(raw, str) else raw.decode())
+    where = f"{obj.file.filename}: attribute '{key}'" + (f" of {obj.name}" if obj.name != "/" else "")
+    if isinstance(raw, bytes | np.bytes_):
+        raw = bytes(raw).decode(errors="replace")
+    if not isinstance(raw, str):
+        raise ArtifactError(f"{where} is a {np.asarray(raw).dtype} value, not JSON text; the file is corrupt or "
+                            "was edited; restore it from a copy or make it again")
+    try:
+        return json.loads(raw)
+    except (ValueError, RecursionError) as exc:
+        why = "nested too deeply" if isinstance(exc, RecursionError) else "not valid JSON"
+        raise ArtifactError(f"{where} is {why}; the file is corrupt or was edited; restore it from a copy or make "
+                            "it again") from exc

@@ -24,6 +24,8 @@ from typing import Any
 import yaml
 
 from stages.errors import UsageError, clip
+from stages.limits import MAX_FILE_DEPTH, MAX_FILE_NODES
+from stages.paths import what_is
 
 Config = dict[str, Any]
 
@@ -129,6 +131,85 @@ def _describe(data: Any) -> str:
 #: libyaml's safe loader where PyYAML has it (50x faster on a large file), else the Python one
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
+
+def nesting_depth(value: Any, limit: int) -> int:
+    """How deeply lists and mappings nest in ``value`` (iterative, so never a RecursionError); stops
+    counting once past ``limit``."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, Mapping | list | tuple) and d > deepest:
+            deepest = d
+            if deepest > limit:
+                return deepest
+        if isinstance(v, Mapping):
+            stack += [(x, d + 1) for x in v.values()]
+        elif isinstance(v, list | tuple):
+            stack += [(x, d + 1) for x in v]
+    return deepest
+
+
+def _check_node_graph(root: yaml.Node) -> None:
+    """Refuse a YAML document whose aliases form a cycle (``a: &x [*x]``), that nests deeper than
+    MAX_FILE_DEPTH, or that holds more than MAX_FILE_NODES values with every alias counted in full
+    (a "billion laughs" file): one walk of the composed node graph, before anything is constructed."""
+    on_path: set[int] = set()
+    count, stack = 0, [(root, 0, False)]
+    while stack:
+        node, depth, leaving = stack.pop()
+        if leaving:
+            on_path.discard(id(node))
+            continue
+        count += 1
+        if count > MAX_FILE_NODES:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"it holds more than {MAX_FILE_NODES:,} values (aliases counted in full)", node.start_mark)
+        if depth > MAX_FILE_DEPTH:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"it nests more than {MAX_FILE_DEPTH} levels deep", node.start_mark)
+        if isinstance(node, yaml.SequenceNode | yaml.MappingNode):
+            if id(node) in on_path:
+                raise yaml.constructor.ConstructorError(
+                    None, None, "an alias refers to a node that contains it (a cycle)", node.start_mark)
+            on_path.add(id(node))
+            stack.append((node, depth, True))
+            children = node.value if isinstance(node, yaml.SequenceNode) else [c for kv in node.value for c in kv]
+            stack.extend((c, depth + 1, False) for c in children)
+
+
+class StrictLoader(_SAFE_LOADER):  # type: ignore[misc, valid-type]
+    """The safe loader (libyaml's where present) that also refuses duplicate keys (which YAML would
+    silently resolve to the last one), alias cycles, too deep nesting and alias bombs."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _check_node_graph(node)
+        return super().construct_document(node)
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:  # an unhashable key: the base class says so
+                break
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark, f"duplicate key {clip(key)}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _json_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise ValueError(f"duplicate key {clip(k)}")
+        out[k] = v
+    return out
+
 #: a number in exponent form without a dot ("1e-3"), which YAML 1.1 (PyYAML) reads as a string, YAML 1.2
 #: and JSON as a number
 _EXP_NUMBER = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+")
@@ -155,10 +236,9 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
     ("config file", "scenario"). UsageError with the line number on a syntax error; the file's content is
     never quoted (a wrong file such as /etc/shadow is described, not echoed)."""
     p = Path(path)
-    if not p.exists():
-        raise UsageError(f"{what} {p} does not exist")
-    if not p.is_file():
-        raise UsageError(f"{what} {p} is a directory, not a YAML/JSON file")
+    problem = what_is(p)  # before opening: a FIFO would block, a device never end
+    if problem is not None:
+        raise UsageError(f"{what} {p} {problem}" + ("" if problem.startswith("does not") else ", not a YAML/JSON file"))
     is_json = p.suffix == ".json"
     fmt = "JSON" if is_json else "YAML"
     try:
@@ -168,15 +248,19 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any] | None:
     except OSError as exc:
         raise UsageError(f"{what} {p} cannot be read: {exc.strerror or exc}") from exc
     try:
-        data = json.loads(text) if is_json else yaml.load(text, Loader=_SAFE_LOADER)
+        data = json.loads(text, object_pairs_hook=_json_pairs) if is_json else yaml.load(text, Loader=StrictLoader)
     except json.JSONDecodeError as exc:
         raise UsageError(f"{what} {p} is not valid JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}") from exc
     except yaml.YAMLError as exc:
         raise UsageError(f"{what} {p} is not valid YAML: {_yaml_error(exc)}") from exc
-    except (ValueError, RecursionError) as exc:
-        raise UsageError(f"{what} {p} is not valid {fmt} ({type(exc).__name__})") from exc
+    except RecursionError as exc:
+        raise UsageError(f"{what} {p} is not a usable {fmt} file: it nests too deeply") from exc
+    except ValueError as exc:
+        raise UsageError(f"{what} {p} is not valid {fmt}: {exc}") from exc
     if data is None:
         return None
+    if nesting_depth(data, MAX_FILE_DEPTH) > MAX_FILE_DEPTH:
+        raise UsageError(f"{what} {p} is not a usable {fmt} file: it nests more than {MAX_FILE_DEPTH} levels deep")
     if not is_json:
         data = _yaml12_numbers(data)
     if not isinstance(data, Mapping):
@@ -208,7 +292,7 @@ def parse_set(pairs: Iterable[str] | None) -> Config:
         if not key or any(not part for part in key.split(".")):
             raise UsageError(f"--set takes KEY=VALUE with KEY like section.name, got {clip(pair)}")
         try:
-            value = _yaml12_numbers(yaml.safe_load(raw)) if raw.strip() else ""
+            value = _yaml12_numbers(yaml.load(raw, Loader=StrictLoader)) if raw.strip() else ""
         except yaml.YAMLError as exc:
             raise UsageError(f"--set {clip(key)}: cannot parse value {clip(raw)} ({_yaml_error(exc)})") from exc
         if isinstance(value, str) and value.lower() in {"nan", "+nan", "-nan", "inf", "+inf", "-inf", ".nan", ".inf"}:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,29 @@ class DiskFullError(GmmlocoError):
 
 #: errno values that mean "the file system has no room for this write"
 NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)})
+
+
+#: C0 and C1 control characters, DEL, and the invisible format characters that reorder or hide text
+#: (bidirectional overrides and isolates, zero-width characters, the byte-order mark)
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u200b-\u200f\u202a-\u202e\u2060-\u2069\ufeff]")
+_NAMED = {"\n": "\\n", "\r": "\\r", "\t": "\\t", "\x1b": "\\e"}
+
+
+def _escape(match: re.Match) -> str:
+    c = match.group()
+    return _NAMED.get(c) or (f"\\x{ord(c):02x}" if ord(c) < 0x100 else f"\\u{ord(c):04x}")
+
+
+def printable(text: Any, *, newlines: bool = False) -> str:
+    """``str(text)`` with every control character written as an escape (``\\e``, ``\\x07``, ``\\u202e``), so a
+    string from a file or an argument cannot move the cursor, clear the screen, recolour the terminal or
+    fake a line when it is printed. ``newlines`` keeps line breaks (multi-line output such as help)."""
+    s = str(text)
+    if not _CONTROL.search(s):
+        return s
+    if newlines:
+        return "\n".join(_CONTROL.sub(_escape, line) for line in s.split("\n"))
+    return _CONTROL.sub(_escape, s)
 
 
 def clip(value: Any, limit: int = 80) -> str:

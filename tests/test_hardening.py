@@ -677,20 +677,23 @@ def test_ctrl_c_inside_a_long_native_call_still_exits_130():
     assert time.monotonic() - t0 < 20
 
 
-def test_goal_inside_an_obstacle_warns(run_cli, tmp_path):
-    from gmmloco_cli.plan import goal_warnings
-    from stages.plan.scenario import load_scenario_file
+def test_goal_inside_an_obstacle_is_refused(run_cli, tmp_path):
+    # was a warning (issue #19); refused since issue #38: a plan cannot reach such a goal
+    from stages.plan.scenario import load_scenario_file, parse_scenario, scene_problems
 
     sc = tmp_path / "box.yaml"
     sc.write_text("name: goal in box\ngoals: {end: [1.0, 0.0], sequence: [[3.0, 3.0], [0.0, -2.05]]}\n"
                   "obstacles:\n  circles: [{center: [1.0, 0.1], radius: 0.3}]\n"
                   "  rectangles: [{center: [0.0, -2.0], size: [1.0, 0.2], yaw: 0.0}]\n")
-    warnings = goal_warnings(load_scenario_file(sc))
-    assert len(warnings) == 2 and "goals.end (1, 0) lies inside obstacles.circles[0]" in warnings[0]
-    assert "goals.sequence[1] (0, -2.05) lies inside obstacles.rectangles[0]" in warnings[1]
-    code, _, err = run_cli("plan", "--scenario", sc, "--vae", "/nonexistent/v.h5")  # stops after the warning
-    assert code == 3 and "warning: goals.end (1, 0) lies inside obstacles.circles[0]" in err
-    assert goal_warnings(load_scenario_file(ROOT / "examples/scenarios/slalom.yaml")) == []
+    import yaml
+
+    problems = scene_problems(parse_scenario(yaml.safe_load(sc.read_text()), str(sc)))
+    assert len(problems) == 2 and "'goals.end' (1, 0) lies inside obstacles.circles[0]" in problems[0]
+    assert "'goals.sequence[1]' (0, -2.05) lies inside obstacles.rectangles[0]" in problems[1]
+    code, _, err = run_cli("plan", "--scenario", sc, "--vae", "/nonexistent/v.h5")  # refused before the VAE
+    assert code == 2 and "'goals.end' (1, 0) lies inside obstacles.circles[0]" in one_error_line(err)
+    assert "(and 1 more problem)" in err
+    assert scene_problems(load_scenario_file(ROOT / "examples/scenarios/slalom.yaml")) == []
 
 
 def test_eval_vae_does_not_overwrite_metrics_without_force(run_cli, tmp_path):

@@ -30,6 +30,7 @@ from stages.dataset.rollout import TrajectoryResult, Worker
 from stages.dataset.sim import BACKENDS
 from stages.dataset.store import PartStore, load_existing, write_dataset
 from stages.errors import UsageError
+from stages.limits import SEED_RULE
 
 Progress = Callable[[int, int, str], None]
 
@@ -58,7 +59,7 @@ def _ray_run(cfg: dict[str, Any], index: int) -> TrajectoryResult:
 
 #: Allowed ranges of the numeric config keys (stages.config.check_ranges); lists: every element.
 RANGES: dict[str, str] = {
-    "seed": "int >= 0", "valid_every": "int >= 0", "sim.time_step": "> 0", "sim.control_rate": "> 0",
+    "seed": SEED_RULE, "valid_every": "int >= 0", "sim.time_step": "> 0", "sim.control_rate": "> 0",
     "record.contact_threshold": ">= 0", "fall.min_height": ">= 0", "fall.max_tilt": "> 0",
     **{f"storage.{k}": "int [0, 10]" for k in ("position", "velocity", "joint_velocity", "torque", "quaternion")},
     "commands.vel_range": ">= 0", "commands.yaw_rate_range": ">= 0", "commands.height_range": "> 0",

@@ -27,13 +27,14 @@ from typing import Any
 import numpy as np
 import yaml
 
+from stages import limits
 from stages.errors import UsageError
 from stages.eval import families as F
-from stages.plan.scenario import Scenario, builtin_paths, load_scenario, parse_scenario
+from stages.plan.scenario import Scenario, builtin_paths, check_scene, load_scenario, parse_scenario
 from stages.plan.start import random_dataset_starts, sample_cases
 
 DEFAULT_SEEDS = "0-9"
-MAX_SEEDS = 100_000
+MAX_SEEDS = limits.MAX_SEEDS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +81,8 @@ def parse_seeds(seeds: str | None, num: int | None) -> list[int]:
             raise UsageError(f"--seeds takes ranges like 0-19, 3 or 0-4,10 (integers >= 0), got {text!r}")
         lo = int(m.group(1))
         hi = int(m.group(2)) if m.group(2) is not None else lo
+        if hi > limits.MAX_SEED:
+            raise UsageError(f"--seeds {part.strip()}: seeds are integers in [0, {limits.MAX_SEED}]")
         if hi < lo:
             raise UsageError(f"--seeds {part.strip()} is an empty range (the end is below the start); e.g. 0-19")
         if hi - lo + 1 + len(out) > MAX_SEEDS:
@@ -150,7 +153,7 @@ def expand(target: Target, seeds: list[int], *, mode: str, start: str = "standin
             [(spec, sc)] = sample_cases(target.scenario, rng, starts=1, goals=1,
                                         dataset_path=dataset if start == "dataset" else None)
             raw = concrete_raw(sc)
-        parse_scenario(raw, f"{target.name} seed {seed}")  # every job's scene is a valid scenario
+        check_scene(parse_scenario(raw, f"{target.name} seed {seed}"))  # every job's scene is valid, before any run
         jobs.append(Job(seed, raw, spec, job_key(raw, spec, seed)))
     return jobs
 

@@ -22,7 +22,7 @@ from stages.eval import report
 from stages.eval.aggregate import summarise
 from stages.eval.jobs import Job, Target
 from stages.eval.runner import input_paths, run_jobs
-from stages.eval.store import RunStore, read_evaluation, write_evaluation
+from stages.eval.store import RunStore, read_evaluation, runs_dir, write_evaluation
 
 Progress = Callable[[int, int, str], None]
 
@@ -38,11 +38,21 @@ def fingerprint(target: Target, settings: Mapping[str, Any], inputs: Mapping[str
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
 
-def check_outputs(out: str | Path, *, resume: bool = False, force: bool = False, rollouts: str | Path | None = None) -> None:
-    """Fail before any work if an output exists (without --force / --resume) or finished runs of an
-    interrupted eval would be thrown away (without --resume / --force)."""
-    for p in outputs(out).values():
-        artifact.check_output(p, force=force or resume)
+def check_outputs(out: str | Path, *, resume: bool = False, force: bool = False, rollouts: str | Path | None = None,
+                  inputs: Mapping[str, str | Path | None] | None = None,
+                  folders: Mapping[str, artifact.Folder | None] | None = None) -> None:
+    """Fail before any work if an output exists (without --force / --resume), is not a regular file, is
+    the same file as another output or as one of ``inputs`` (the summary is --out with .md: ``--out e.md``
+    would write the summary over the artifact), or an input lies in the finished-runs folder (removed at
+    the end) or is a rollout the eval writes; or if finished runs of an interrupted eval would be thrown
+    away (without --resume / --force)."""
+    paths = outputs(out)
+    artifact.check_io(
+        inputs=inputs, force=force or resume,
+        outputs={"--out": paths["out"], "the summary (--out with .md)": paths["summary"],
+                 "the grid plot (--out with .png)": paths["plot"]},
+        folders={"the finished-runs folder (--out with .runs)": artifact.Folder(runs_dir(out)),
+                 "--rollouts": artifact.Folder(rollouts, ("seed*.h5",)) if rollouts else None, **(folders or {})})
     store = RunStore(out)
     folder = Path(rollouts) if rollouts else None
     if folder is not None and folder.is_dir() and any(folder.glob("seed*.h5")) and not (resume or force):

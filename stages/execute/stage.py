@@ -66,8 +66,9 @@ from typing import Any
 import jax
 import numpy as np
 
+from stages import limits
 from stages.config import load_file, merge, nest, parse_set, require
-from stages.errors import ArtifactError
+from stages.errors import ArtifactError, UsageError
 from stages.execute.footholds import DEFAULTS as FOOTHOLD_DEFAULTS
 from stages.execute.mpc import MpcSettings, run_mpc
 from stages.execute.planning import MpcPlanner, cached_planner
@@ -75,7 +76,7 @@ from stages.execute.realtime import RealtimeDriver
 from stages.execute.run import ExecuteOutput, run_open_loop
 from stages.plan import stage as plan_stage
 from stages.plan.planner import SELECT_RULES
-from stages.plan.scenario import Scenario
+from stages.plan.scenario import Scenario, parse_scenario, scene_fingerprint
 from stages.plan.start import make_start, parse_start
 from stages.robot.constants import CONTROL_DT
 from stages.shipped import DATASET, shipped, vae_path
@@ -86,9 +87,8 @@ MODES = ("open_loop", "mpc")
 #: tracking.xy_err_gain default (see the module docstring): 0 = auto, which resolves to XY_ERR_GAIN_HOLES for
 #: open-loop runs in scenes with holes and to 1 (as in training) otherwise
 XY_ERR_GAIN = 0.0
-#: the longest run (s) --duration takes: the log holds every 50 Hz step in memory until the artifact is
-#: written (an hour is 180 000 steps; the thesis's MPC runs are 45 s)
-MAX_DURATION_S = 3600.0
+#: the longest run (s) --duration takes (stages.limits, docs/limits.md)
+MAX_DURATION_S = limits.MAX_DURATION_S
 MAX_HORIZON_S = plan_stage.MAX_HORIZON_S
 XY_ERR_GAIN_HOLES = 3.0
 DELAY_MODES = ("fixed", "auto", "realtime")
@@ -149,7 +149,7 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(cfg["mode"] in MODES, f"mode must be one of {', '.join(MODES)}, got {cfg['mode']!r}")
     require(0 <= cfg["duration_s"] <= MAX_DURATION_S,
             f"duration_s (--duration) must be in [0, {MAX_DURATION_S:g}] s, got {cfg['duration_s']}")
-    require(cfg["seed"] >= 0, f"seed must be >= 0, got {cfg['seed']}")
+    require(0 <= cfg["seed"] <= limits.MAX_SEED, f"seed (--seed) must be an integer in [0, {limits.MAX_SEED}], got {cfg['seed']}")
     fh = cfg["footholds"]
     require(fh["clearance"] >= 0 and fh["max_shift"] >= 0,
             f"footholds.clearance and footholds.max_shift must be >= 0 m, got {fh['clearance']} and {fh['max_shift']}")
@@ -160,23 +160,25 @@ def check_config(cfg: dict[str, Any]) -> None:
     m = cfg["mpc"]
     require(0 < m["horizon_s"] <= MAX_HORIZON_S, f"mpc.horizon_s must be in (0, {MAX_HORIZON_S:g}] s, got {m['horizon_s']}")
     require(m["replan_steps"] >= 1, f"mpc.replan_steps must be >= 1, got {m['replan_steps']}")
-    require(m["iterations"] >= 1 and m["replan_iterations"] >= 0,
-            "mpc.iterations must be >= 1 and mpc.replan_iterations >= 0 (0: as iterations)")
+    require(1 <= m["iterations"] <= limits.MAX_ITERATIONS and 0 <= m["replan_iterations"] <= limits.MAX_ITERATIONS,
+            f"mpc.iterations must be in [1, {limits.MAX_ITERATIONS}] and mpc.replan_iterations in [0, "
+            f"{limits.MAX_ITERATIONS}] (0: as iterations), got {m['iterations']} and {m['replan_iterations']}")
     require(isinstance(m["context_clip"], (int, float)) and m["context_clip"] >= 0,
             f"mpc.context_clip must be a number >= 0 (0: off), got {m['context_clip']!r}")
-    require(isinstance(m["fallback_iterations"], int) and m["fallback_iterations"] >= 0,
-            f"mpc.fallback_iterations must be an integer >= 0 (0: as mpc.iterations), got {m['fallback_iterations']!r}")
+    require(isinstance(m["fallback_iterations"], int) and 0 <= m["fallback_iterations"] <= limits.MAX_ITERATIONS,
+            f"mpc.fallback_iterations must be an integer in [0, {limits.MAX_ITERATIONS}] (0: as mpc.iterations), "
+            f"got {m['fallback_iterations']!r}")
     require(m["warm_std"] > 0, f"mpc.warm_std must be > 0, got {m['warm_std']}")
     require(m["select"] in SELECT_RULES, f"mpc.select must be one of {', '.join(SELECT_RULES)}, got {m['select']!r}")
     require(isinstance(m["rise_gain"], (int, float)) and not isinstance(m["rise_gain"], bool) and m["rise_gain"] >= 0,
             f"mpc.rise_gain must be a number >= 0 (0: off), got {m['rise_gain']!r}")
-    require(isinstance(m["polish_steps"], int) and m["polish_steps"] >= 0,
-            f"mpc.polish_steps must be an integer >= 0, got {m['polish_steps']!r}")
+    require(isinstance(m["polish_steps"], int) and 0 <= m["polish_steps"] <= limits.MAX_ITERATIONS,
+            f"mpc.polish_steps must be an integer in [0, {limits.MAX_ITERATIONS}], got {m['polish_steps']!r}")
     require(isinstance(m["polish_lr"], (int, float)) and m["polish_lr"] > 0,
             f"mpc.polish_lr must be a number > 0, got {m['polish_lr']!r}")
     require(m["warm_init"] in ("shift", "encode"), f"mpc.warm_init must be shift or encode, got {m['warm_init']!r}")
-    require(m["replan_samples"] == 0 or m["replan_samples"] >= 2,
-            f"mpc.replan_samples must be 0 (the plan's samples) or >= 2, got {m['replan_samples']}")
+    require(m["replan_samples"] == 0 or 2 <= m["replan_samples"] <= limits.MAX_SAMPLES,
+            f"mpc.replan_samples must be 0 (the plan's samples) or in [2, {limits.MAX_SAMPLES}], got {m['replan_samples']}")
     require(m["delay_mode"] in DELAY_MODES, f"mpc.delay_mode must be one of {', '.join(DELAY_MODES)}, got {m['delay_mode']!r}")
     require(isinstance(m["blend_steps"], int) and 0 <= m["blend_steps"] <= m["replan_steps"],
             f"mpc.blend_steps must be an integer in [0, mpc.replan_steps], got {m['blend_steps']!r}")
@@ -271,6 +273,7 @@ def load_inputs(sc: Scenario, cfg: dict[str, Any], *, policy: str | Path | None 
     if plan is not None:
         inp.plan = plan_stage.read_plan(plan)
         inp.paths["plan"] = Path(plan)
+        check_plan_scene(inp.plan, sc, plan)
     if ex["mode"] == "mpc" or inp.plan is None or ex["vae"]:
         vae_file, inp.vae_label = vae_path(vae_choice(ex, sc))
         inp.model = load_latent_model(vae_file)
@@ -291,6 +294,27 @@ def load_inputs(sc: Scenario, cfg: dict[str, Any], *, policy: str | Path | None 
             inp.paths["dataset"] = ds
             inp.joint_pos0 = dataset_joints(ds, spec)
     return inp
+
+
+def check_plan_scene(plan: dict[str, Any], sc: Scenario, path: str | Path) -> None:
+    """ArtifactError unless the plan artifact ``plan`` (:func:`stages.plan.stage.read_plan`) was planned for the
+    scene of ``sc``: the same start, goals, obstacles and holes (:func:`stages.plan.scenario.scene_fingerprint`);
+    a plan for another scene would be tracked and scored against goals it never aimed at."""
+    stored = plan["scenario"]
+    name = stored.get("name", "?") if isinstance(stored, dict) else "?"
+    try:
+        planned = parse_scenario(stored, f"{path}:scenario")
+    except UsageError as exc:
+        raise ArtifactError(f"{path} holds no readable scenario ({exc}); plan again with `gmmloco plan`") from None
+    if scene_fingerprint(planned) != scene_fingerprint(sc):
+        differ = [what for what, keys in (("start", ("start_xy", "start_yaw")),
+                                          ("goals", ("goal_end", "goal_mid", "goal_sequence")),
+                                          ("obstacles", ("circles", "rectangles")),
+                                          ("holes", ("step_circles", "step_rectangles")))
+                  if any(getattr(planned, k) != getattr(sc, k) for k in keys)] or ["geometry"]
+        raise ArtifactError(f"{path} was planned for scenario {name!r}, not for {sc.name!r} "
+                            f"({sc.source}): their {', '.join(differ)} differ; pass the plan's scenario or plan this "
+                            f"one with `gmmloco plan --scenario {sc.source}`")
 
 
 def dataset_joints(ds: Path, spec: str) -> np.ndarray:

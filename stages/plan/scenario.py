@@ -38,6 +38,14 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
 A checkerboard of ``rows`` x ``cols`` cells (rows along the board's x axis) makes every second cell
 a hole, starting with the corner cell when ``phase`` is 0. Built-in scenarios live in
 ``examples/scenarios``; refer to them by file stem (``step_checkerboard``) or by name.
+
+Bounds (:mod:`stages.limits`, ``docs/limits.md``): coordinates, sizes and sampling ranges lie within the
+workspace (+-100 m), at most 1000 obstacles and holes (a checkerboard at most 2000 cells), at most 32
+goals, horizon_s <= 60 s, iterations <= 100 000, mpc.duration_s <= 3600 s; a value outside is an error
+naming the key. :func:`check_scene` then checks the scene itself (at least one goal; the start, its
+standing feet and the goals clear of the obstacles; the start and its feet clear of the holes; no goal
+where a hole covers the whole stance): every scene a command runs, sampled ones after each draw, passes
+it before anything is compiled.
 """
 
 from __future__ import annotations
@@ -45,14 +53,19 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from stages import limits
 from stages.config import read_mapping_file
 from stages.errors import UsageError, clip
+from stages.paths import what_is
+from stages.robot import constants as robot_constants
+from stages.robot.kinematics import feet_in_base
 from stages.vae.kinds import NAMES as KIND_NAMES
 
 SCENARIO_DIR = Path(__file__).resolve().parents[2] / "examples" / "scenarios"
@@ -73,6 +86,8 @@ _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ell
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
 _ALGORITHM = {"components", "samples", "gmmvi", "capacity", "polish"}
 _MPC = {"duration_s", "replan_steps"}  # both read by stages.execute.stage.resolve_config
+#: mpc.replan_steps at most: the control steps (50 Hz) of the longest run
+MAX_REPLAN_STEPS = int(limits.MAX_DURATION_S * 50)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,28 +176,37 @@ class _Ctx:
                 self.fail(where, f"is not a known key; allowed here: {', '.join(sorted(allowed))}")
         return dict(d)
 
-    def number(self, v: Any, field: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    def number(self, v: Any, field: str, *, positive: bool = False, nonneg: bool = False,
+               bound: float | None = None) -> float:
+        """A finite number; ``bound``: its magnitude at most this (coordinates: the workspace)."""
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
             self.fail(field, f"must be a finite number, got {clip(v)}")
         if positive and v <= 0:
             self.fail(field, f"must be > 0, got {clip(v)}")
         if nonneg and v < 0:
             self.fail(field, f"must be >= 0, got {clip(v)}")
+        if bound is not None and abs(v) > bound:
+            lo = "0" if positive or nonneg else f"{-bound:g}"
+            self.fail(field, f"must be in [{lo}, {bound:g}] (the workspace bound of docs/limits.md), got {clip(v)}")
         return float(v)
 
-    def integer(self, v: Any, field: str, minimum: int = 1) -> int:
+    def integer(self, v: Any, field: str, minimum: int = 1, maximum: int | None = None) -> int:
         if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
             self.fail(field, f"must be an integer >= {minimum}, got {clip(v)}")
+        if maximum is not None and v > maximum:
+            self.fail(field, f"must be an integer in [{minimum}, {maximum}] (docs/limits.md), got {clip(v)}")
         return int(v)
 
-    def vec(self, v: Any, field: str, n: int = 2, *, positive: bool = False) -> tuple[float, ...]:
+    def vec(self, v: Any, field: str, n: int = 2, *, positive: bool = False,
+            bound: float | None = limits.WORKSPACE_M) -> tuple[float, ...]:
+        """``n`` numbers (coordinates by default: within the workspace)."""
         what = f"a list of {n} {'positive ' if positive else ''}numbers"
         if not isinstance(v, list | tuple) or len(v) != n:
             self.fail(field, f"must be {what}, got {clip(v)}")
-        return tuple(self.number(x, f"{field}[{i}]", positive=positive) for i, x in enumerate(v))
+        return tuple(self.number(x, f"{field}[{i}]", positive=positive, bound=bound) for i, x in enumerate(v))
 
-    def interval(self, v: Any, field: str) -> tuple[float, float]:
-        lo, hi = self.vec(v, field)
+    def interval(self, v: Any, field: str, bound: float | None = limits.WORKSPACE_M) -> tuple[float, float]:
+        lo, hi = self.vec(v, field, bound=bound)
         return (min(lo, hi), max(lo, hi))
 
     def string(self, v: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
@@ -200,16 +224,20 @@ def _shapes(ctx: _Ctx, d: Any, field: str, allowed: set[str]) -> tuple[list, lis
         c = ctx.keys(c, f, _CIRCLE)
         if "center" not in c or "radius" not in c:
             ctx.fail(f, "needs 'center' [x, y] and 'radius' (> 0)")
-        circles.append((ctx.vec(c["center"], f + ".center"), ctx.number(c["radius"], f + ".radius", positive=True)))
+        circles.append((ctx.vec(c["center"], f + ".center"),
+                        ctx.number(c["radius"], f + ".radius", positive=True, bound=limits.WORKSPACE_M)))
     for i, r in enumerate(_as_list(ctx, d.get("rectangles", []), f"{field}.rectangles")):
         f = f"{field}.rectangles[{i}]"
         r = ctx.keys(r, f, _RECT)
         if "center" not in r or "size" not in r:
             ctx.fail(f, "needs 'center' [x, y] and 'size' [sx, sy] (> 0); 'yaw' is optional")
-        rects.append((ctx.vec(r["center"], f + ".center"), ctx.vec(r["size"], f + ".size", positive=True),
+        rects.append((ctx.vec(r["center"], f + ".center"),
+                      ctx.vec(r["size"], f + ".size", positive=True, bound=2 * limits.WORKSPACE_M),
                       ctx.number(r.get("yaw", 0.0), f + ".yaw")))
     if "checkerboard" in d:
         rects += _checkerboard(ctx, d["checkerboard"], f"{field}.checkerboard")
+    if len(circles) + len(rects) > limits.MAX_SHAPES:
+        ctx.fail(field, f"holds {len(circles) + len(rects)} shapes, more than {limits.MAX_SHAPES} (docs/limits.md)")
     return circles, rects
 
 
@@ -225,8 +253,13 @@ def _checkerboard(ctx: _Ctx, b: Any, field: str) -> list:
         if k not in b:
             ctx.fail(field, "needs 'center', 'cell', 'rows' and 'cols' ('yaw', 'phase' optional)")
     cx, cy = ctx.vec(b["center"], field + ".center")
-    cell = ctx.number(b["cell"], field + ".cell", positive=True)
+    cell = ctx.number(b["cell"], field + ".cell", positive=True, bound=limits.WORKSPACE_M)
     rows, cols = ctx.integer(b["rows"], field + ".rows"), ctx.integer(b["cols"], field + ".cols")
+    if rows * cols > limits.MAX_CHECKER_CELLS:  # before a single cell is made
+        ctx.fail(field, f"has {rows} x {cols} = {rows * cols:,} cells, more than {limits.MAX_CHECKER_CELLS} "
+                        "(docs/limits.md)")
+    if max(rows, cols) * cell > 2 * limits.WORKSPACE_M:
+        ctx.fail(field, f"is {max(rows, cols) * cell:g} m long, larger than the workspace (docs/limits.md)")
     yaw = ctx.number(b.get("yaw", 0.0), field + ".yaw")
     phase = ctx.integer(b.get("phase", 0), field + ".phase", minimum=0) % 2
     c, s = math.cos(yaw), math.sin(yaw)
@@ -242,7 +275,7 @@ def _checkerboard(ctx: _Ctx, b: Any, field: str) -> list:
 
 def _xy_ranges(ctx: _Ctx, d: Any, field: str) -> dict:
     d = ctx.keys(d, field, _RANGE_KEYS)
-    return {k: ctx.interval(v, f"{field}.{k}") for k, v in d.items()}
+    return {k: ctx.interval(v, f"{field}.{k}", bound=None if k == "yaw" else limits.WORKSPACE_M) for k, v in d.items()}
 
 
 def _goal_sample(ctx: _Ctx, d: Any, field: str) -> dict:
@@ -257,10 +290,12 @@ def _goal_sample(ctx: _Ctx, d: Any, field: str) -> dict:
         if k in d:
             allowed = {"max_total", "min_leg"} | ({"count"} if k == "sequence" else set())
             s = ctx.keys(d[k], f"{field}.{k}", allowed)
-            out[k] = {"max_total": ctx.number(s.get("max_total", 2.0), f"{field}.{k}.max_total", positive=True),
-                      "min_leg": ctx.number(s.get("min_leg", 0.2), f"{field}.{k}.min_leg", nonneg=True)}
+            out[k] = {"max_total": ctx.number(s.get("max_total", 2.0), f"{field}.{k}.max_total", positive=True,
+                                              bound=limits.WORKSPACE_M),
+                      "min_leg": ctx.number(s.get("min_leg", 0.2), f"{field}.{k}.min_leg", nonneg=True,
+                                            bound=limits.WORKSPACE_M)}
             if k == "sequence":
-                out[k]["count"] = ctx.integer(s.get("count", 2), f"{field}.{k}.count")
+                out[k]["count"] = ctx.integer(s.get("count", 2), f"{field}.{k}.count", maximum=limits.MAX_GOALS)
     return out
 
 
@@ -275,14 +310,14 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
         if k in d:
             kw[k] = ctx.string(str(d[k]) if isinstance(d[k], int | float) else d[k], k)
     if "horizon_s" in d:
-        kw["horizon_s"] = ctx.number(d["horizon_s"], "horizon_s", positive=True)
+        kw["horizon_s"] = ctx.number(d["horizon_s"], "horizon_s", positive=True, bound=limits.MAX_HORIZON_S)
     if "iterations" in d:
         it = d["iterations"]
         if isinstance(it, Mapping):
             it = ctx.keys(it, "iterations", set(VAE_KINDS))
-            kw["iterations"] = {k: ctx.integer(v, f"iterations.{k}") for k, v in it.items()}
+            kw["iterations"] = {k: ctx.integer(v, f"iterations.{k}", maximum=limits.MAX_ITERATIONS) for k, v in it.items()}
         else:
-            n = ctx.integer(it, "iterations")
+            n = ctx.integer(it, "iterations", maximum=limits.MAX_ITERATIONS)
             kw["iterations"] = {k: n for k in VAE_KINDS}
     if "vae" in d:
         kw["vae"] = ctx.string(d["vae"], "vae", VAE_KINDS)
@@ -305,9 +340,12 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
         kw["goal_end_yaw"] = ctx.number(g["end_yaw"], "goals.end_yaw")
     if "sequence" in g:
         seq = _as_list(ctx, g["sequence"], "goals.sequence")
+        if len(seq) > limits.MAX_GOALS:
+            ctx.fail("goals.sequence", f"holds {len(seq)} goals, more than {limits.MAX_GOALS} (docs/limits.md)")
         kw["goal_sequence"] = tuple(ctx.vec(p, f"goals.sequence[{i}]") for i, p in enumerate(seq))
     if "reach_tolerance" in g:
-        kw["reach_tolerance"] = ctx.number(g["reach_tolerance"], "goals.reach_tolerance", positive=True)
+        kw["reach_tolerance"] = ctx.number(g["reach_tolerance"], "goals.reach_tolerance", positive=True,
+                                           bound=limits.WORKSPACE_M)
     if "sample" in g:
         kw["goal_sample"] = _goal_sample(ctx, g["sample"], "goals.sample")
 
@@ -327,21 +365,125 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     kw["algorithm"] = ctx.keys(d.get("algorithm") or {}, "algorithm", _ALGORITHM)
     m = ctx.keys(d.get("mpc", {}) or {}, "mpc", _MPC)
     if "duration_s" in m:
-        ctx.number(m["duration_s"], "mpc.duration_s", positive=True)
+        ctx.number(m["duration_s"], "mpc.duration_s", positive=True, bound=limits.MAX_DURATION_S)
     if "replan_steps" in m:
-        ctx.integer(m["replan_steps"], "mpc.replan_steps")
+        ctx.integer(m["replan_steps"], "mpc.replan_steps", maximum=MAX_REPLAN_STEPS)
     kw["mpc"] = m
     return Scenario(**kw)
 
 
+# ----------------------------------------------------------------------------------------------
+# the scene itself: goals, and the start and goals clear of the obstacles and holes
+# ----------------------------------------------------------------------------------------------
+
+#: xy of the standing Go2's feet in its base frame (the default joint pose), m
+STANDING_FEET_XY = feet_in_base(robot_constants.DEFAULT_JOINT_POS)[:, :2]
+#: m from the base to the nearest standing foot: a goal where a hole reaches this far all round cannot be
+#: stood on in any heading (a goal over a narrower hole can: the feet stand around it)
+STANCE_REACH = float(np.linalg.norm(STANDING_FEET_XY, axis=1).min())
+
+
+def _shape_names(sc: Scenario, holes: bool) -> list[tuple[str, str, tuple]]:
+    """(field name, kind, shape) of the obstacles (or holes) of ``sc``, as the file names them."""
+    pre = "step_obstacles" if holes else "obstacles"
+    circles, rects = (sc.step_circles, sc.step_rectangles) if holes else (sc.circles, sc.rectangles)
+    listed = len(((sc.raw.get(pre) or {}).get("rectangles")) or [])
+    out = [(f"{pre}.circles[{i}]", "circle", c) for i, c in enumerate(circles)]
+    out += [(f"{pre}.rectangles[{i}]" if i < listed else f"a {pre}.checkerboard hole", "rect", r)
+            for i, r in enumerate(rects)]
+    return out
+
+
+def _first_inside(points: np.ndarray, shapes: list[tuple[str, str, tuple]], depth: float = 0.0) -> str | None:
+    """The name of the first shape that one of ``points`` [N, 2] lies inside by more than ``depth`` m."""
+    from stages.eval.geometry import (  # numpy + scipy: only for scenes with shapes
+        circle_distance,
+        rect_distance,
+    )
+
+    for name, kind, shape in shapes:
+        d = circle_distance(points, *shape) if kind == "circle" else rect_distance(points, *shape)
+        if np.any(d < -depth) or (depth == 0.0 and np.any(d <= 0.0)):
+            return name
+    return None
+
+
+def _goals_given(sc: Scenario) -> bool:
+    gs = sc.goal_sample or {}
+    return sc.goal_end is not None or bool(sc.goal_sequence) or bool({"end", "two_goals", "sequence"} & set(gs))
+
+
+def scene_problems(sc: Scenario) -> list[str]:
+    """What makes ``sc`` a scene no plan can succeed in, one sentence each naming the field ([] if none):
+    no goal; the start inside an obstacle or a hole, or its standing feet in one; a goal inside an
+    obstacle, or where a hole covers the whole stance (:data:`STANCE_REACH` all round)."""
+    out = []
+    if not _goals_given(sc):
+        seq = (sc.raw.get("goals") or {}).get("sequence")
+        out.append("'goals.sequence' is empty; give at least one goal [x, y]" if seq == [] else
+                   "'goals' has no goal: give goals.end [x, y], a goals.sequence or a goals.sample"
+                   + (" (goals.mid is a goal on the way to goals.end)" if sc.goal_mid is not None else ""))
+    obstacles, holes = _shape_names(sc, False), _shape_names(sc, True)
+    start = np.asarray([sc.start_xy], float)
+    c, s = math.cos(sc.start_yaw), math.sin(sc.start_yaw)
+    feet = start + STANDING_FEET_XY @ np.array([[c, s], [-s, c]])
+    where = f"'start.xy' ({sc.start_xy[0]:g}, {sc.start_xy[1]:g})"
+    for shapes, what in ((obstacles, "obstacle"), (holes, "hole")):
+        if (name := _first_inside(start, shapes)) is not None:
+            out.append(f"{where} lies inside {name} (an {what}); the robot cannot start there: move the start out of it")
+        elif sc.start_pose == "standing" and (name := _first_inside(feet, shapes)) is not None:
+            out.append(f"{where}: the standing robot's feet (up to {np.linalg.norm(STANDING_FEET_XY, axis=1).max():.2f}"
+                       f" m from the base) reach into {name} (an {what}); move the start away from it")
+    goals = [("goals.end", sc.goal_end), ("goals.mid", sc.goal_mid)]
+    goals += [(f"goals.sequence[{i}]", g) for i, g in enumerate(sc.goal_sequence)]
+    for field, xy in goals:
+        if xy is None:
+            continue
+        at = f"'{field}' ({xy[0]:g}, {xy[1]:g})"
+        point = np.asarray([xy], float)
+        if (name := _first_inside(point, obstacles)) is not None:
+            out.append(f"{at} lies inside {name} (an obstacle); the plan cannot reach it: move the goal out of it")
+        elif (name := _first_inside(point, holes, STANCE_REACH)) is not None:
+            out.append(f"{at} lies more than {STANCE_REACH:.2f} m inside {name} (a hole): no stance keeps the "
+                       "feet out of it; move the goal")
+    return out
+
+
+def check_scene(sc: Scenario) -> Scenario:
+    """``sc`` if :func:`scene_problems` finds nothing, else UsageError with the first problem (every scene
+    a command runs passes this before anything is compiled; sampled scenes after each draw)."""
+    problems = scene_problems(sc)
+    if problems:
+        more = f" (and {len(problems) - 1} more problem{'s' if len(problems) > 2 else ''})" if len(problems) > 1 else ""
+        raise UsageError(f"scenario {sc.source}: {problems[0]}{more}")
+    return sc
+
+
+def scene_fingerprint(sc: Scenario) -> str:
+    """sha256 (16 hex) of a scene's geometry: start, goals, obstacles and holes (to 0.1 mm), so a plan can be
+    checked against the scenario it is executed in."""
+    import hashlib
+
+    def r(v: Any) -> Any:
+        if isinstance(v, tuple | list):
+            return [r(x) for x in v]
+        return round(float(v), 4) + 0.0 if isinstance(v, int | float) else v
+
+    doc = {k: r(getattr(sc, k)) for k in ("start_xy", "goal_end", "goal_mid", "goal_sequence", "circles", "rectangles",
+                                          "step_circles", "step_rectangles")}
+    doc["start_yaw"] = r(sc.start_yaw)
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def load_scenario_file(path: str | Path) -> Scenario:
+    """A scenario file, parsed and its scene checked (:func:`check_scene`)."""
     p = Path(path)
-    if not p.exists():
+    if what_is(p) == "does not exist":
         raise UsageError(f"scenario file {p} does not exist; `gmmloco plan --list-scenarios` shows the built-ins")
     data = read_mapping_file(p, "scenario")
     if data is None:
         raise UsageError(f"scenario {p} is empty; it needs at least a 'name'")
-    return parse_scenario(data, str(p))
+    return check_scene(parse_scenario(data, str(p)))
 
 
 def builtin_paths() -> dict[str, Path]:
@@ -360,7 +502,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by file stem or name (case and spaces ignored), or a scenario file path."""
     text = str(name_or_path)
     p = Path(text)
-    if p.suffix in (".yaml", ".yml", ".json") or p.exists():
+    if p.suffix in (".yaml", ".yml", ".json") or os.path.lexists(p):  # a dangling link or a loop is a file too
         return load_scenario_file(p)
     paths = builtin_paths()
     key = _slug(text)
@@ -383,12 +525,14 @@ def _uniform(rng: np.random.Generator, r: tuple[float, float]) -> float:
 
 
 def _goal_chain(rng, start_xy, count: int, max_total: float, min_leg: float) -> list[tuple[float, float]]:
+    below = np.tril_indices(count + 1, -1)
     for _ in range(10000):
         pts = [np.asarray(start_xy, float)]
         for _ in range(count):
             pts.append(pts[0] + rng.uniform(-max_total, max_total, size=2))
-        legs = [np.linalg.norm(b - a) for a, b in zip(pts[:-1], pts[1:], strict=True)]
-        sep = min(np.linalg.norm(pts[i] - pts[j]) for i in range(len(pts)) for j in range(i))
+        p = np.asarray(pts)
+        legs = np.linalg.norm(p[1:] - p[:-1], axis=1)  # numpy for the checks: count <= limits.MAX_GOALS
+        sep = np.linalg.norm(p[:, None] - p[None], axis=-1)[below].min()
         if sum(legs) <= max_total and sep >= min_leg:
             return [tuple(map(float, q)) for q in pts[1:]]
     raise UsageError(f"cannot sample {count} goals with total length <= {max_total} m and legs >= {min_leg} m")
@@ -403,7 +547,7 @@ def sample_start(sc: Scenario, rng: np.random.Generator) -> Scenario:
         if k in sc.start_sample:
             xy[i] = _uniform(rng, sc.start_sample[k])
     yaw = _uniform(rng, sc.start_sample["yaw"]) if "yaw" in sc.start_sample else sc.start_yaw
-    return sc.with_start(xy, yaw)
+    return check_scene(sc.with_start(xy, yaw))
 
 
 #: m a sampled goal keeps from every obstacle's edge: the Go2 cannot stand nearer in any heading (base
@@ -429,7 +573,7 @@ def sample_goals(sc: Scenario, rng: np.random.Generator) -> Scenario:
     for _ in range(MAX_GOAL_DRAWS):
         out = _draw_goals(sc, rng)
         if goal_clearance_ok(sc, out.goal_points):
-            return out
+            return check_scene(out)
     raise UsageError(f"scenario {sc.source}: no goals.sample draw in {MAX_GOAL_DRAWS} is {GOAL_CLEARANCE} m clear of "
                      "the obstacles; widen the goal ranges or move the obstacles")
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from stages import artifact
+from stages import artifact, limits
 from stages.config import merge, require, resolve
 from stages.errors import ArtifactError, UsageError
 from stages.plan import gmmvi
@@ -54,9 +54,8 @@ from stages.robot.rotations import rpy_to_matrix, wrap_angle
 from stages.vae.api import StartState
 
 ETA_SEARCH = ("auto", "while", "unrolled", "parallel")
-#: the longest planning horizon (s) a config may ask for: every step of every sample is decoded and scored
-#: in memory (the thesis plans 4-6 s; 60 s are 3 000 steps at 50 Hz)
-MAX_HORIZON_S = 60.0
+#: the longest planning horizon (s) a config may ask for (stages.limits, docs/limits.md)
+MAX_HORIZON_S = limits.MAX_HORIZON_S
 
 
 #: the one source of the planner's defaults: the settings dataclasses (Tables A.10-A.13)
@@ -145,8 +144,13 @@ def resolve_config(sc: Scenario, kind: str, *, config_file=None, sets=None, opti
 def check_config(cfg: dict[str, Any]) -> None:
     require(0 < cfg["horizon_s"] <= MAX_HORIZON_S,
             f"horizon_s must be in (0, {MAX_HORIZON_S:g}] s (the thesis plans 4-6 s), got {cfg['horizon_s']}")
-    for k, lo in (("iterations", 1), ("components", 1), ("samples", 2)):
-        require(isinstance(cfg[k], int) and cfg[k] >= lo, f"{k} must be an integer >= {lo}, got {cfg[k]!r}")
+    for k, lo, hi in (("iterations", 1, limits.MAX_ITERATIONS), ("components", 1, limits.MAX_COMPONENTS),
+                      ("samples", 2, limits.MAX_SAMPLES), ("seed", 0, limits.MAX_SEED)):
+        require(isinstance(cfg[k], int) and lo <= cfg[k] <= hi, f"{k} must be an integer in [{lo}, {hi}], got {cfg[k]!r}")
+    sample_steps = cfg["components"] * cfg["samples"] * horizon_steps(cfg)
+    require(sample_steps <= limits.MAX_SAMPLE_STEPS,
+            f"components x samples x horizon steps is {sample_steps:,} (a decoded trajectory step each, every "
+            f"iteration), more than {limits.MAX_SAMPLE_STEPS:,}; lower samples, components or horizon_s")
     g = cfg["gmmvi"]
     require(g["eta_search"] in ETA_SEARCH, f"gmmvi.eta_search must be one of {', '.join(ETA_SEARCH)}, got {g['eta_search']!r}")
     require(0 < g["min_kl_bound"] <= g["initial_kl_bound"] <= g["max_kl_bound"],
@@ -169,11 +173,11 @@ def check_config(cfg: dict[str, Any]) -> None:
     require(isinstance(se["clean_band"], (int, float)) and 0 <= se["clean_band"] <= 1,
             f"select.clean_band must be in [0, 1], got {se['clean_band']!r}")
     po = cfg["polish"]
-    require(isinstance(po["steps"], int) and po["steps"] >= 0 and po["lr"] > 0 and po["fine_lr"] > 0
-            and isinstance(po["components"], int) and po["components"] >= 0
-            and isinstance(po["only_steps"], int) and po["only_steps"] >= 0
-            and isinstance(po["fine_steps"], int) and po["fine_steps"] >= 0,
-            "polish.steps, only_steps, fine_steps and components must be integers >= 0, polish.lr and fine_lr > 0")
+    steps_ok = all(isinstance(po[k], int) and 0 <= po[k] <= limits.MAX_ITERATIONS for k in ("steps", "only_steps", "fine_steps"))
+    require(steps_ok and po["lr"] > 0 and po["fine_lr"] > 0
+            and isinstance(po["components"], int) and 0 <= po["components"] <= limits.MAX_COMPONENTS,
+            f"polish.steps, only_steps and fine_steps must be integers in [0, {limits.MAX_ITERATIONS}], polish.components "
+            f"in [0, {limits.MAX_COMPONENTS}], polish.lr and fine_lr > 0")
     only = po["only_terms"]
     bad = [t for t in only if t not in REWARD_NAMES] if isinstance(only, list) else [only]
     require(not bad, f"polish.only_terms must be a list of reward names, got {bad[:1]}; known: {', '.join(REWARD_NAMES)}")

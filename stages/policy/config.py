@@ -25,6 +25,7 @@ from typing import Any
 
 from stages import config as stages_config
 from stages.config import require
+from stages.limits import SEED_RULE
 
 #: Reward terms of Eqs. 28-30 and their weights (Table A.8).
 REWARD_WEIGHTS: dict[str, float] = {
@@ -199,7 +200,7 @@ def num_evals(ppo: dict[str, Any]) -> int:
 
 #: Ranges of numeric config keys that stages.policy.config.validate leaves open (stages.config.check_ranges).
 CONFIG_RANGES: dict[str, str] = {
-    "seed": "int >= 0", "dataset.max_trajectories": "int >= 0",
+    "seed": SEED_RULE, "dataset.max_trajectories": "int >= 0",
     "env.joint_frictionloss": ">= 0", "env.xy_err_clip": "> 0", "env.termination_height": ">= 0",
     "env.contact_height": ">= 0", "env.kd": ">= 0",
     **{f"env.obs_noise.{k}": ">= 0" for k in ("angvel", "joint_pos", "joint_vel", "gravity")},

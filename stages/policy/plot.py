@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stages.artifact import atomic_path
 from stages.policy.store import load_output
 from stages.policy.train import ERROR_CURVES
 
@@ -52,7 +53,8 @@ def plot_curves(curves: dict[str, np.ndarray], path: str | Path, title: str = "t
     fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=100)
+    with atomic_path(path, force=True) as tmp:  # never half a PNG, never over a device or a FIFO
+        fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
     return path
 

@@ -79,6 +79,42 @@ def get(name: str) -> VaeKind:
     return kind
 
 
+def check_stored(stored: dict) -> None:
+    """ArtifactError unless a :func:`stages.vae.store.read_vae` dict's ``model_config`` is an architecture of
+    its kind (the kind's keys, of their types) whose parameters have exactly the stored shapes: an edited
+    ``model_config`` (a latent size, a layer width) is refused here, before Flax fails deep in a plan."""
+    import jax
+
+    from stages.config import merge
+    from stages.errors import ArtifactError
+
+    path, kind = stored.get("path", "the VAE artifact"), get(stored["model"])
+    where = f"{path}: its model_config"
+    fix = "the file is corrupt or was edited; restore it from a copy or retrain it with `gmmloco train-vae`"
+    given, default = stored["model_config"], kind.default_model_config()
+    if not isinstance(given, dict):
+        raise ArtifactError(f"{where} is not a mapping of architecture keys; {fix}")
+    missing, unknown = sorted(set(default) - set(given)), sorted(set(given) - set(default))
+    if missing or unknown:
+        which = f"lacks '{missing[0]}'" if missing else f"has the unknown key '{unknown[0]}'"
+        raise ArtifactError(f"{where} {which} (a {kind.name} VAE has {', '.join(sorted(default))}); {fix}")
+    try:
+        model_config = merge(default, given)
+    except UsageError as exc:
+        raise ArtifactError(f"{where}: {exc}; {fix}") from None
+    try:
+        shapes = jax.eval_shape(lambda: kind.init_params(model_config, jax.random.PRNGKey(0)))
+    except Exception as exc:  # noqa: BLE001 - whatever Flax raises for an impossible architecture
+        raise ArtifactError(f"{where} describes no valid {kind.name} network ({type(exc).__name__}); {fix}") from None
+    want = {jax.tree_util.keystr(k): tuple(v.shape) for k, v in jax.tree_util.tree_flatten_with_path(shapes)[0]}
+    have = {jax.tree_util.keystr(k): tuple(getattr(v, "shape", ()))
+            for k, v in jax.tree_util.tree_flatten_with_path(stored["params"])[0]}
+    for name in sorted(set(want) | set(have)):
+        if want.get(name) != have.get(name):
+            raise ArtifactError(f"{where} does not match its parameters: params{name} is "
+                                f"{have.get(name, 'missing')}, the model_config needs {want.get(name, 'none')}; {fix}")
+
+
 def check_options(name: str, given: Iterable[str]) -> None:
     """UsageError if ``given`` (kind-specific ``train-vae`` options the user passed) has one that kind
     ``name`` does not take; the message names the kind that takes it."""

@@ -15,6 +15,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from stages.artifact import atomic_path
 from stages.robot.representation import REL_NAMES
 from stages.vae import kinds, splines
 from stages.vae.evaluation import local_abs
@@ -31,7 +32,8 @@ def _plt() -> Any:
 
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, force=True) as tmp:  # never half a PNG, never over a device or a FIFO
+        fig.savefig(tmp, format="png", dpi=110)
     _plt().close(fig)
     return path
 

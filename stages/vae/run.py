@@ -18,6 +18,7 @@ import numpy as np
 
 from stages import config
 from stages.errors import UsageError
+from stages.limits import SEED_RULE
 from stages.vae import kinds
 from stages.vae.data import TrajectorySet, load_split, pack_trajectories
 from stages.vae.training import norm_arrays
@@ -111,7 +112,7 @@ def evaluate(out: Output, cfg: dict, dataset: str | Path, train: TrajectorySet |
 #: Allowed ranges of the numeric config keys of both VAE kinds (stages.config.check_ranges; keys a model
 #: lacks are skipped). The stages' own validate() adds the relations between keys.
 CONFIG_RANGES: dict[str, str] = {
-    "seed": "int >= 0", "checkpoint_every_s": "> 0", "data.num_trajectories": "int >= 0",
+    "seed": SEED_RULE, "checkpoint_every_s": "> 0", "data.num_trajectories": "int >= 0",
     "stats.num_trajectories": "int >= 0",
     "model.latent_dim": "int >= 1", "model.steps": "int >= 1", "model.encoder_hidden": "int >= 1",
     "model.decoder_hidden": "int >= 1", "model.knots_per_15s": "> 0", "model.r_min": ">= 0",

@@ -28,6 +28,7 @@ import numpy as np
 
 from stages import artifact
 from stages.errors import ArtifactError, UsageError
+from stages.vae import kinds
 from stages.vae.kinds import NAMES
 
 MODELS = NAMES  # the registry's kinds
@@ -125,12 +126,18 @@ def read_vae(path: str | Path, expect_model: str | None = None) -> dict[str, Any
             }
         except KeyError as exc:
             raise ArtifactError(f"{path} is an incomplete vae artifact ({exc}); retrain it") from exc
-        if a.manifest.payload is None and out["model_id"]:  # no checksums (older file): check the model id
-            mid = model_id(model, out["model_config"], out["params"], {**out["norm"], **out["stats"]})
+        # the model id covers model, model_config, params and normaliser: it also checks the root attributes of
+        # files whose payload checksums do not cover them (written before issue #38, the shipped ones)
+        if out["model_id"]:
+            try:
+                mid = model_id(model, out["model_config"], out["params"], {**out["norm"], **out["stats"]})
+            except (TypeError, ValueError):
+                mid = None
             if mid != out["model_id"]:
-                raise ArtifactError(f"{path} is corrupt or incomplete: its parameters do not match its model_id "
-                                    "(a parameter was damaged, removed or edited); retrain it with "
-                                    "`gmmloco train-vae` or restore a copy")
+                raise ArtifactError(f"{path} is corrupt or incomplete: its parameters or model_config do not match "
+                                    "its model_id (damaged, removed or edited); retrain it with `gmmloco train-vae` "
+                                    "or restore a copy")
+    kinds.check_stored(out)
     return out
 
 
