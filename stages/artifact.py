@@ -144,13 +144,13 @@ def _check_fields(data: dict, types: Mapping[str, tuple[type, ...]], where: str,
     for key, allowed in types.items():
         if key not in data:
             if required:
-                raise ValueError(f"{where} lacks '{key}'")
+                raise ValueError(f"{where or 'it'} lacks '{key}'")
             continue
         v = data[key]
         ok = isinstance(v, allowed) and not (isinstance(v, bool) and bool not in allowed)
         if not ok:
             want = " or ".join(_json_type(t()) if t is not type(None) else "null" for t in allowed)
-            raise ValueError(f"{where} '{key}' must be {want}, got {_json_type(v)}")
+            raise ValueError(f"{where + ' ' if where else ''}'{key}' must be {want}, got {_json_type(v)}")
 
 
 def check_manifest(data: Any) -> None:
@@ -161,22 +161,22 @@ def check_manifest(data: Any) -> None:
         raise ValueError(f"it is {_json_type(data)}, not a JSON object")
     if nesting_depth(data, MAX_MANIFEST_DEPTH) > MAX_MANIFEST_DEPTH:
         raise ValueError(f"it is nested more than {MAX_MANIFEST_DEPTH} levels deep")
-    _check_fields(data, {k: v for k, v in _MANIFEST_TYPES.items() if k != "payload"}, "its field")
-    _check_fields(data, {"payload": _MANIFEST_TYPES["payload"]}, "its field", required=False)
+    _check_fields(data, {k: v for k, v in _MANIFEST_TYPES.items() if k != "payload"}, "")
+    _check_fields(data, {"payload": _MANIFEST_TYPES["payload"]}, "", required=False)
     for i, entry in enumerate(data["inputs"]):
-        where = f"its inputs[{i}]"
+        where = f"inputs[{i}]"
         if not isinstance(entry, dict):
             raise ValueError(f"{where} must be an object, got {_json_type(entry)}")
         _check_fields(entry, _INPUT_TYPES, where)
         _check_fields(entry, _INPUT_OPTIONAL, where, required=False)
     payload = data.get("payload")
     if payload is not None:
-        _check_fields(payload, _PAYLOAD_TYPES, "its payload")
-        _check_fields(payload, _PAYLOAD_OPTIONAL, "its payload", required=False)
+        _check_fields(payload, _PAYLOAD_TYPES, "payload")
+        _check_fields(payload, _PAYLOAD_OPTIONAL, "payload", required=False)
         for key in ("entries", "attributes"):
             bad = [k for k, v in payload.get(key, {}).items() if not isinstance(v, str)]
             if bad:
-                raise ValueError(f"its payload {key} '{bad[0]}' must be a sha256 string")
+                raise ValueError(f"payload {key} '{bad[0]}' must be a sha256 string")
 
 
 def _json_default(obj: Any) -> Any:
@@ -224,6 +224,10 @@ def _environment() -> dict[str, Any]:
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """sha256 of a regular file (ArtifactError for anything else: a FIFO would block, a device never end)."""
+    problem = what_is(path)
+    if problem is not None:
+        raise ArtifactError(f"{path} {problem}, not an artifact file")
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(chunk):
@@ -579,7 +583,7 @@ def hard_links(h5: h5py.File, path: str | Path, kind: str | None = None) -> list
         target = (f"{link.filename}:{link.path}" if isinstance(link, h5py.ExternalLink) else
                   getattr(link, "path", "?"))
         try:
-            dangling = "" if name in h5 else ", which does not exist"
+            dangling = "" if h5.get(name) is not None else ", which does not exist"
         except (KeyError, RuntimeError, ValueError, OSError):
             dangling = ", which cannot be opened"
         what = _LINK_NAMES.get(link_type, "a user-defined link")
@@ -714,11 +718,11 @@ def open_artifact(path: str | Path, kind: str | tuple[str, ...] | None = None, *
         names = hard_links(h5, path, m.kind)
         entries = None
         if verify and m.payload is not None:
-            verify_attributes(h5, m, path)
             if m.kind in LAZY_VERIFY_KINDS:
+                verify_attributes(h5, m, path)
                 entries = _check_entries(h5, m, path, names)
             else:
-                verify_payload(h5, m, path)
+                verify_payload(h5, m, path)  # the root attributes too
     except BaseException:
         h5.close()
         raise

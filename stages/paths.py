@@ -95,13 +95,15 @@ class Folder:
     patterns: tuple[str, ...] = ("*",)
 
 
-def _identity(path: PathLike) -> tuple:
-    """What makes two paths the same file: (device, inode) if it exists, else its resolved path."""
+def _identities(path: PathLike) -> set[tuple]:
+    """What makes two paths the same file: its resolved path, and (device, inode) if it exists (hard links)."""
+    keys = {("path", os.path.realpath(os.path.abspath(os.fspath(path))))}
     try:
         st = os.stat(path)
-        return ("inode", st.st_dev, st.st_ino)
+        keys.add(("inode", st.st_dev, st.st_ino))
     except OSError:
-        return ("path", os.path.realpath(os.path.abspath(os.fspath(path))))
+        pass
+    return keys
 
 
 def _inside(path: PathLike, folder: Folder) -> bool:
@@ -157,16 +159,16 @@ def check_io(*, inputs: Mapping[str, PathLike | Iterable[PathLike] | None] | Non
         written += [(f"the lock file of {label}", lock_path(p)) for label, p in outs]
     seen: dict[tuple, tuple[str, Path]] = {}
     for label, p in written:
-        key = _identity(p)
-        if key in seen:
-            other, q = seen[key]
+        keys = _identities(p)
+        if hit := next((seen[k] for k in keys if k in seen), None):
+            other, q = hit
+            options = [x.removeprefix("the lock file of ") for x in (label, other)]
+            given = [x for x in options if x.startswith("--")] or options
             raise UsageError(f"{other} {q} and {label} {p} are the same file: the command would write one over "
-                             f"the other; give {label.removeprefix('the lock file of ')} another path")
-        seen[key] = (label, p)
+                             f"the other; give {given[0]} another path")
+        seen.update(dict.fromkeys(keys, (label, p)))
     for label, p in ins:
-        key = _identity(p)
-        if key in seen:
-            other, q = seen[key]
+        for other, q in dict.fromkeys(seen[k] for k in _identities(p) if k in seen):
             if frozenset((label, other)) in allowed:
                 continue
             raise UsageError(f"{other} {q} is also the input {label} {p}: writing it would replace the input; "

@@ -187,7 +187,7 @@ class _Ctx:
             self.fail(field, f"must be >= 0, got {clip(v)}")
         if bound is not None and abs(v) > bound:
             lo = "0" if positive or nonneg else f"{-bound:g}"
-            self.fail(field, f"must be in [{lo}, {bound:g}] (the workspace bound of docs/limits.md), got {clip(v)}")
+            self.fail(field, f"must be in [{lo}, {bound:g}] (docs/limits.md), got {clip(v)}")
         return float(v)
 
     def integer(self, v: Any, field: str, minimum: int = 1, maximum: int | None = None) -> int:
@@ -428,12 +428,12 @@ def scene_problems(sc: Scenario) -> list[str]:
     c, s = math.cos(sc.start_yaw), math.sin(sc.start_yaw)
     feet = start + STANDING_FEET_XY @ np.array([[c, s], [-s, c]])
     where = f"'start.xy' ({sc.start_xy[0]:g}, {sc.start_xy[1]:g})"
-    for shapes, what in ((obstacles, "obstacle"), (holes, "hole")):
+    for shapes, what in ((obstacles, "an obstacle"), (holes, "a hole")):
         if (name := _first_inside(start, shapes)) is not None:
-            out.append(f"{where} lies inside {name} (an {what}); the robot cannot start there: move the start out of it")
+            out.append(f"{where} lies inside {name} ({what}); the robot cannot start there: move the start out of it")
         elif sc.start_pose == "standing" and (name := _first_inside(feet, shapes)) is not None:
             out.append(f"{where}: the standing robot's feet (up to {np.linalg.norm(STANDING_FEET_XY, axis=1).max():.2f}"
-                       f" m from the base) reach into {name} (an {what}); move the start away from it")
+                       f" m from the base) reach into {name} ({what}); move the start away from it")
     goals = [("goals.end", sc.goal_end), ("goals.mid", sc.goal_mid)]
     goals += [(f"goals.sequence[{i}]", g) for i, g in enumerate(sc.goal_sequence)]
     for field, xy in goals:

@@ -176,8 +176,8 @@ def check_config(cfg: dict[str, Any]) -> None:
     steps_ok = all(isinstance(po[k], int) and 0 <= po[k] <= limits.MAX_ITERATIONS for k in ("steps", "only_steps", "fine_steps"))
     require(steps_ok and po["lr"] > 0 and po["fine_lr"] > 0
             and isinstance(po["components"], int) and 0 <= po["components"] <= limits.MAX_COMPONENTS,
-            f"polish.steps, only_steps and fine_steps must be integers in [0, {limits.MAX_ITERATIONS}], polish.components "
-            f"in [0, {limits.MAX_COMPONENTS}], polish.lr and fine_lr > 0")
+            f"polish.steps, only_steps, fine_steps and components must be integers >= 0 (the steps at most "
+            f"{limits.MAX_ITERATIONS}, components at most {limits.MAX_COMPONENTS}), polish.lr and fine_lr > 0")
     only = po["only_terms"]
     bad = [t for t in only if t not in REWARD_NAMES] if isinstance(only, list) else [only]
     require(not bad, f"polish.only_terms must be a list of reward names, got {bad[:1]}; known: {', '.join(REWARD_NAMES)}")
