@@ -245,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
                 ok, why = False, "the device was replaced"
             ok_count += ok
             line = last_line(err) or last_line(out)
+            if want == 0:  # a table: the row that shows what the case is about
+                line = next((x for x in out.splitlines() if "FAKE-OK" in x), line).strip()
             rows.append((cls, what, "gmmloco " + " ".join(cmd), code, want, ok, why, line, secs))
             print(f"[{'ok' if ok else 'FAIL'}] {code} ({secs:.1f} s) {' '.join(cmd)}\n      {line[:200]}", flush=True)
         sig = [sigint_run(d, env, i) for i in range(args.sigint_runs)]
@@ -255,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
           f"every command under `timeout 300 python -m gmmloco_cli`, in a scratch folder with fixtures made by the "
           f"script. **{ok_count + sig_ok} of {n}** listed instances give the expected outcome (a one-line `error:` "
           "with the expected exit code, no traceback, no raw control character, inputs unchanged; the `info` "
-          "of an ESC-laden manifest exits 0 with the ESC escaped; Ctrl-C exits 130 within the grace period).", "",
+          "of an ESC-laden manifest exits 0 with the ESC escaped; Ctrl-C exits 130 within the grace period). "
+          "PLAN.h5: `gmmloco plan --scenario two_goal --iterations 3 --out PLAN.h5`.", "",
           "| # | class | probe instance | command | exit (expected) | ok | last line of output |",
           "| --- | --- | --- | --- | --- | --- | --- |"]
     for i, (cls, what, cmd, code, want, ok, why, line, _) in enumerate(rows, 1):

@@ -157,11 +157,10 @@ class ProgressTask:
     """One progress bar: a Rich bar on a terminal, a plain line every ~10 % (or 30 s) otherwise."""
 
     def __init__(self, description: str, total: float | None, rich_progress: Any | None):
-        self.description = description
+        self.description = description = printable(description)
         self.total = total
         self.done = 0.0
         self._rich = rich_progress
-        description = printable(description)
         self._task = rich_progress.add_task(description, total=total, info="") if rich_progress else None
         self._last_print = time.monotonic()
         self._last_frac = 0.0

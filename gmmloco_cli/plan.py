@@ -165,7 +165,7 @@ def plan(
 def _replot(path: Path, plot: Path | None, force: bool, as_json: bool) -> None:
     import numpy as np
 
-    from stages.errors import UsageError
+    from stages.errors import ArtifactError, UsageError
     from stages.plan.plot import plot_plan
     from stages.plan.scenario import parse_scenario
     from stages.plan.stage import read_plan
@@ -177,7 +177,10 @@ def _replot(path: Path, plot: Path | None, force: bool, as_json: bool) -> None:
     check_io(inputs={"--replot": path}, outputs={"--plot": plot}, force=force)
     hold(output_lock(plot))
     p = read_plan(path)
-    sc = parse_scenario(p["scenario"], f"{path}:scenario")
+    try:
+        sc = parse_scenario(p["scenario"], f"{path}:scenario")
+    except UsageError as exc:  # the plan's own scenario: a bad input artifact, not a bad option
+        raise ArtifactError(f"{path} holds no readable scenario ({exc}); plan again with `gmmloco plan`") from None
     m = p["manifest"].metrics
     weights = np.exp(p["gmm"]["log_weights"])
     plot_plan(plot, sc, p["best_abs"], p["samples"], p["components"]["abs"], weights, p["start"].base_pos[:2],

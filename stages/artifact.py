@@ -57,7 +57,15 @@ import numpy as np
 
 from stages import __version__
 from stages.config import nesting_depth
-from stages.errors import ArtifactError, DiskFullError, OutputExistsError, UsageError, disk_full, is_disk_full
+from stages.errors import (
+    ArtifactError,
+    DiskFullError,
+    GmmlocoError,
+    OutputExistsError,
+    UsageError,
+    disk_full,
+    is_disk_full,
+)
 from stages.locks import lock_path, output_lock  # noqa: F401 - re-exported: stages use artifact.output_lock
 from stages.paths import Folder, check_io, check_output, output_problem, what_is  # noqa: F401 - re-exported
 
@@ -638,6 +646,10 @@ def _check_kind(m: Manifest, path: str | Path, kind: str | tuple[str, ...] | Non
         )
 
 
+#: what a reader raises on a file whose content is not what gmmloco writes (see Artifact.__exit__)
+READ_ERRORS = (KeyError, ValueError, TypeError, IndexError, RecursionError)
+
+
 class _Checked:
     """A group or dataset of a lazily verified artifact: a full read (``d[()]``) of a dataset is checked
     against its payload entry; everything else is delegated to the h5py object."""
@@ -690,8 +702,26 @@ class Artifact:
     def __enter__(self) -> Artifact:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        """Close; a reader's KeyError, ValueError, TypeError, IndexError or RecursionError inside the block
+        (an attribute of the wrong type, a missing member, an array of the wrong shape: a file that passed
+        its checksums but not what this gmmloco writes) becomes an ArtifactError naming the file (exit 3)."""
         self.close()
+        if isinstance(exc, READ_ERRORS) and not isinstance(exc, GmmlocoError):
+            raise self._unreadable(exc) from exc
+
+    @contextlib.contextmanager
+    def reading(self) -> Iterator[None]:
+        """As the ``with`` block of the artifact itself, without closing it: a reader's error is an ArtifactError."""
+        try:
+            yield
+        except READ_ERRORS as exc:
+            raise self._unreadable(exc) from exc
+
+    def _unreadable(self, exc: BaseException) -> ArtifactError:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        return ArtifactError(f"{self.path} cannot be read as a {self.manifest.kind} artifact ({type(exc).__name__}: "
+                             f"{first[:200]}); the file is incomplete or corrupt; {_remedy(self.path, self.manifest.kind)}")
 
     def close(self) -> None:
         self.h5.close()

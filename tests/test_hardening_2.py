@@ -368,6 +368,32 @@ def test_a_second_hard_link_to_a_dataset_is_unlisted(tmp_path):
         artifact.open_artifact(p)
 
 
+def test_attributes_outside_the_checksums_that_readers_choke_on_are_exit_3(run_cli, tmp_path, synthetic_dataset):
+    ds = tmp_path / "d.h5"
+    shutil.copy(synthetic_dataset, ds)
+    with h5py.File(ds, "r+") as h5:
+        h5.attrs["fps"] = "fifty"  # written by this gmmloco: its checksums cover the root attributes
+    code, _, err = run_cli("eval-policy", "--policy", ART / "policy.h5", "--dataset", ds)
+    assert code == 3 and "root attribute 'fps' does not match its checksum" in one_error_line(err)
+    old = tmp_path / "old.h5"  # an artifact from before the attribute checksums: the reader's own error is exit 3
+    shutil.copy(synthetic_dataset, old)
+    with h5py.File(old, "r+") as h5:
+        m = json.loads(h5.attrs[artifact.MANIFEST_ATTR])
+        m["payload"].pop("attributes", None)
+        h5.attrs[artifact.MANIFEST_ATTR] = json.dumps(m)
+        h5.attrs["fps"] = "fifty"
+    with pytest.raises(ArtifactError, match=r"old.h5 cannot be read as a dataset artifact \(ValueError"):
+        from stages.dataset.layout import open_dataset
+
+        open_dataset(old)
+    code, _, err = run_cli("eval-policy", "--policy", ART / "policy.h5", "--dataset", old)
+    assert code == 3 and "cannot be read as a dataset artifact" in one_error_line(err)
+    p = small_artifact(tmp_path / "a.h5")
+    with pytest.raises(ArtifactError, match="cannot be read as a policy artifact .KeyError"):
+        with artifact.open_artifact(p) as a:
+            a.h5.attrs["missing"]  # any reader's KeyError inside the block
+
+
 def test_info_reports_every_file(run_cli, tmp_path):
     good, other = small_artifact(tmp_path / "good.h5"), small_artifact(tmp_path / "other.h5", kind="plan")
     bad = small_artifact(tmp_path / "bad.h5")
@@ -619,10 +645,16 @@ def test_escape_codes_from_files_and_arguments_never_reach_the_terminal(run_cli,
 def test_logs_warnings_and_tables_escape_control_characters(capsys):
     from gmmloco_cli.common import emit, log, warn
 
+    from gmmloco_cli.common import progress
+
     log("note \x1b[2J")
     warn("goal \x1b[31m")
     emit({"out": "a\x1b[0m.h5", "k\x07": 1}, as_json=False, title="t\x1b]0;title\x07")
+    with progress() as pr:
+        pr.task("runs \x1b[2K", total=1).update(1, info="seed 3: \x1b[1A")
+        pr.print("plan \x1b[H")
     captured = capsys.readouterr()
+    assert "runs \\e[2K: 100.0%" in captured.err and "seed 3: \\e[1A" in captured.err and "plan \\e[H" in captured.err
     assert "\x1b" not in captured.out + captured.err and "\x07" not in captured.out
     assert "note \\e[2J" in captured.err and "a\\e[0m.h5" in captured.out and "t\\e]0;title\\x07" in captured.out
 

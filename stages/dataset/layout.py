@@ -71,16 +71,23 @@ class Dataset:
         self.artifact = artifact
         self.path = artifact.path
         self.manifest = artifact.manifest
-        if "data" not in artifact.h5:
-            raise ArtifactError(f"{self.path} has no /data group; the dataset is incomplete")
-        self.fps = int(artifact.h5.attrs.get("fps", FPS))
-        self._names = sorted(artifact.h5["data"].keys())
+        try:
+            with artifact.reading():
+                if "data" not in artifact.h5:
+                    raise ArtifactError(f"{self.path} has no /data group; the dataset is incomplete")
+                self.fps = int(artifact.h5.attrs.get("fps", FPS))
+                if not 0 < self.fps <= 10_000:
+                    raise ValueError(f"its fps attribute is {self.fps}")
+                self._names = sorted(artifact.h5["data"].keys())
+        except BaseException:
+            artifact.close()
+            raise
 
     def __enter__(self) -> Dataset:
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        self.close()
+        self.artifact.__exit__(*exc)  # closes it; a reader's error inside the block is an ArtifactError
 
     def close(self) -> None:
         self.artifact.close()
