@@ -643,9 +643,7 @@ def test_escape_codes_from_files_and_arguments_never_reach_the_terminal(run_cli,
 
 
 def test_logs_warnings_and_tables_escape_control_characters(capsys):
-    from gmmloco_cli.common import emit, log, warn
-
-    from gmmloco_cli.common import progress
+    from gmmloco_cli.common import emit, log, progress, warn
 
     log("note \x1b[2J")
     warn("goal \x1b[31m")
