@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -197,6 +198,9 @@ class Planner:
         self.compile_seconds: list[float] = []
         self._compiled: dict[Any, Any] = {}
         self._jitted = jax.jit(self._impl)
+        # plan_batch: the vmap of _impl over a batch, cold and warm-started (two compilations per batch size)
+        self._batched = {False: jax.jit(jax.vmap(lambda s, t, k, n: self._impl(s, t, k, n))),
+                         True: jax.jit(jax.vmap(lambda s, t, k, n, w: self._impl(s, t, k, n, w)))}
         self._progress = progress
         self.decode_jit = jax.jit(self.decode)
         self._terms_fn = jax.jit(jax.vmap(lambda z, s, t: self.log_density(s, t, z)[1], in_axes=(0, None, None)))
@@ -343,6 +347,91 @@ class Planner:
         out = jax.device_get(self._compiled[self._signature(args)](*args))
         seconds = time.perf_counter() - t0
         return _crop_trace(out, self._iterations(iterations)), seconds
+
+    # -- batches -------------------------------------------------------------------------------
+
+    def _prepare_batch(self, starts: Sequence[StartState], tasks: Sequence[Task], keys: Sequence[Any],
+                       iterations: Sequence[int], warms: Sequence[WarmStart] | None) -> tuple:
+        """Host arrays of one batch stacked along a new leading axis, on the device (one transfer)."""
+        sig = None
+        for t in tasks:
+            leaves, tree = jax.tree.flatten(t)
+            s = (tree, tuple(np.shape(a) for a in leaves))
+            if sig is not None and s != sig:
+                raise ValueError("the tasks of one batch must have the same array shapes (the same obstacle "
+                                 "capacities and horizon); plan them in separate batches")
+            sig = s
+
+        def stack(trees: Sequence[Any], dtype: Any = np.float32) -> Any:
+            return jax.tree.map(lambda *a: np.stack([np.asarray(x, dtype) for x in a]), *trees)
+
+        args = (stack([StartState(*s) for s in starts]), stack(list(tasks)), stack(list(keys), np.uint32),
+                np.asarray(iterations, np.int32))
+        if warms is not None:
+            args = (*args, stack([WarmStart(*w) for w in warms]))
+        return jax.device_put(args)
+
+    def compile_batch(self, start: StartState, task: Task, key: Any, batch_size: int, warm: WarmStart | None = None) -> float:
+        """Compile :meth:`plan_batch` for batches of ``batch_size`` requests shaped like this one (no-op if
+        done); returns the seconds it took (0 if cached). Cold and warm-started batches are two compilations."""
+        B = int(batch_size)
+        args = self._prepare_batch([start] * B, [task] * B, [key] * B, [self.spec.iterations] * B,
+                                   None if warm is None else [warm] * B)
+        return self._compile_batched(args, warm is not None)
+
+    def _compile_batched(self, args: tuple, warm: bool) -> float:
+        sig = ("batch", warm, self._signature(args))
+        if sig in self._compiled:
+            return 0.0
+        t0 = time.perf_counter()
+        self._compiled[sig] = self._batched[warm].lower(*args).compile()
+        dt = time.perf_counter() - t0
+        self.compile_seconds.append(dt)
+        return dt
+
+    def plan_batch(self, starts: Sequence[StartState], tasks: Sequence[Task], keys: Sequence[Any],
+                   iterations: Sequence[int | None] | None = None, warms: Sequence[WarmStart | None] | None = None,
+                   batch_size: int | None = None) -> tuple[list[PlanResult], float]:
+        """Plan many requests at once: the vmap of the planner over (start, task, key, iterations[, warm]).
+
+        Element i is the plan ``plan(starts[i], tasks[i], keys[i], warms[i], iterations[i])`` gives, to
+        float tolerance (the same computation, batched; a while loop of per-element iteration counts runs
+        until the longest is done, the finished elements masked). The tasks must share their array shapes
+        (every scene within the plan config's capacities does). Requests with a :class:`WarmStart` run as
+        a batch of their own through the warm-started variant (its own compilation), the rest cold.
+        Every call is padded to ``batch_size`` requests (default: the number given; more are split into
+        several calls) by repeating the last one, whose copies are dropped, so one compilation per
+        ``batch_size`` (and cold / warm) serves every batch. Returns (numpy results in the order given,
+        each trace cut to its own iteration count; wall seconds of the whole batch, compilation excluded).
+        """
+        n = len(starts)
+        if not (len(tasks) == len(keys) == n) or (iterations is not None and len(iterations) != n) or (
+                warms is not None and len(warms) != n):
+            raise ValueError("plan_batch: starts, tasks, keys (and iterations, warms if given) must have one entry per request")
+        if self.spec.progress_reports > 0:
+            raise ValueError("plan_batch does not report progress: build the planner with progress_reports=0")
+        B = int(batch_size or n)
+        if B < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        iters = [self._iterations(None if iterations is None else iterations[i]) for i in range(n)]
+        warms = list(warms) if warms is not None else [None] * n
+        groups = [[i for i in range(n) if warms[i] is None], [i for i in range(n) if warms[i] is not None]]
+        out: list[PlanResult | None] = [None] * n
+        seconds = 0.0
+        for warm, idx in zip((False, True), groups, strict=True):
+            for c in range(0, len(idx), B):
+                chunk = idx[c:c + B]
+                chunk = chunk + [chunk[-1]] * (B - len(chunk))  # padding: copies of the last request
+                pick = lambda seq: [seq[i] for i in chunk]  # noqa: E731
+                t0 = time.perf_counter()
+                args = self._prepare_batch(pick(starts), pick(tasks), pick(keys), pick(iters),
+                                           pick(warms) if warm else None)
+                compiling = self._compile_batched(args, warm)
+                res = jax.device_get(self._compiled[("batch", warm, self._signature(args))](*args))
+                seconds += time.perf_counter() - t0 - compiling
+                for j, i in enumerate(chunk[:len(idx[c:c + B])]):
+                    out[i] = _crop_trace(jax.tree.map(lambda a: a[j], res), iters[i])  # noqa: B023
+        return out, seconds  # type: ignore[return-value]
 
     @property
     def num_compilations(self) -> int:
