@@ -36,6 +36,7 @@ def eval_cmd(
     num: int | None = typer.Option(None, "--num", help="Seeds 0..N-1 (instead of --seeds)."),
     workers: int | None = typer.Option(None, "--workers", "-j", help="Local worker processes [one per CPU core]; with --ray-address local: the local Ray cluster's CPUs."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run the runs as Ray tasks: 'auto', 'local' or ray://host:port."),
+    planner_service: bool | None = typer.Option(None, "--planner-service/--no-planner-service", help="Plan every run's plans in this process, batched over the runs, while the workers simulate on the CPU [on where a GPU is present; see docs/eval.md]."),
     delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...), 'auto' (measured) or 'realtime' (as execute --realtime: wall-clock runs; give each its cores, e.g. --workers 1 on a small CPU)."),
     sets: list[str] = typer.Option([], "--set", help="Override a config key of every run, e.g. --set iterations=2 (repeatable)."),
     config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding config keys of every run."),
@@ -97,16 +98,19 @@ def eval_cmd(
             emit({"scenes": len(jobs), "folder": str(write_scene)}, as_json=as_json, title="eval --scenes-only")
             return
     where = f"Ray ({ray_address})" if ray_address else f"{min(workers or runner.cpu_count(), len(jobs))} local worker(s)"
+    if runner.service_default() if planner_service is None else planner_service:
+        where += ", a planner service"
     log(f"eval: {target.name} ({mode}), {len(jobs)} seeds ({seed_list[0]}..{seed_list[-1]}), {where} -> {out}")
     command = " ".join(shlex.quote(a) for a in ["gmmloco", *sys.argv[1:]])
     with progress() as pr:
         task = pr.task("runs", total=len(jobs))
         res = S.run(target, jobs, settings, out, workers=workers, ray_address=ray_address, resume=resume, force=force,
-                    progress=lambda done, total, info: task.update(done, info), command=command)
+                    progress=lambda done, total, info: task.update(done, info), command=command,
+                    planner_service=planner_service)
     agg = res["aggregate"]
     result = {k: agg[k] for k in JSON_KEYS}
     result.update({k: v for k, v in agg.items() if k not in result})
-    result.update({k: res[k] for k in ("reused", "ran", "wall_seconds", "out", "summary", "plot")})
+    result.update({k: res[k] for k in ("reused", "ran", "wall_seconds", "out", "summary", "plot", "planner_service")})
     result["target"] = target.name
     emit(result, as_json=as_json, title=f"eval {target.name} ({mode})")
 

@@ -15,10 +15,19 @@ Backends (:func:`run_jobs`):
   the CPU). The tasks import this checkout (its folder is put on their ``PYTHONPATH``) and get the
   driver's ``MENAGERIE_ROOT``; on a multi-node cluster both must exist on every node.
 
-Every worker compiles the planner once per padded obstacle shape (obstacle arrays are padded to powers
-of two, so scenes with different obstacle counts can need different compilations: seeds 0-19 of the
-families need 4-14); it keeps loaded models so later runs of the same shape reuse the compiled planner
-(``stages.execute.planning`` caches them per model). JAX's persistent compilation cache (folder
+Planner service (``planner_service``; ``gmmloco eval --planner-service``, default on where a GPU is
+present): this process runs a :class:`stages.plan.service.PlannerService` that owns JAX's device and
+plans for every worker, gathering the requests of many runs (open-loop plans, MPC first plans, replans,
+fallbacks) into batches; the workers (local processes or Ray tasks, which get its address as an
+argument) run the simulation and the policy with JAX on the CPU and wait for their plans. One
+compilation per planner serves every run, and a batch of 16 replans costs the GPU about what one does.
+It is used when more than one run is asked for and there is more than one worker (or Ray). Results do
+not depend on it: a batched plan equals the lone plan of the same seed to float tolerance
+(tests/test_plan_batch.py), and an eval gives the same records with it on or off (tests/test_eval_service.py).
+
+Without the service every worker compiles the planners itself (once: every scene within the plan config's
+obstacle capacities has the same array shapes); it keeps loaded models so later runs reuse the compiled
+planner (``stages.plan.planner.shared_planner`` caches them per model). JAX's persistent compilation cache (folder
 ``JAX_COMPILATION_CACHE_DIR``, default ``~/.cache/gmmloco/jax``) lets later workers and later evals load
 a compiled planner instead (on the shared 2-core CPU: 110-150 s to compile the MPC planner, 10-25 s to
 load it).
@@ -43,6 +52,7 @@ from stages.eval.aggregate import failures
 from stages.eval.jobs import Job
 from stages.execute import stage as execute_stage
 from stages.execute.metrics import hole_contacts
+from stages.plan import service as planner_service_mod
 from stages.plan.scenario import parse_scenario
 
 #: metrics a record keeps (besides plan_seconds), as stages.execute.run.compute_metrics names them
@@ -140,12 +150,11 @@ def record_of(out: Any, job: Mapping[str, Any], sc: Any, mode: str, paths: Mappi
 
 
 def run_device() -> str:
-    """The device the run's JAX code ran on, e.g. ``cpu`` or ``NVIDIA H100 80GB HBM3`` (the machine in the
-    eval's provenance: the manifest names the main process's CPU, a worker may have used a GPU)."""
-    import jax
-
-    d = jax.devices()[0]
-    return "cpu" if d.platform == "cpu" else str(getattr(d, "device_kind", d.platform))
+    """The device the run's plans ran on, e.g. ``cpu`` or ``NVIDIA H100 80GB HBM3`` (the machine in the
+    eval's provenance: the manifest names the main process's CPU, a worker may have used a GPU): the
+    worker's JAX device, or the planner service's."""
+    client = planner_service_mod.current_client()
+    return client.info["device"] if client is not None else planner_service_mod.device_name()
 
 
 def rollout_name(seed: int) -> str:
@@ -161,10 +170,12 @@ def save_rollout(path: Path, out: Any, cfg: Mapping[str, Any], sc: Any, paths: M
     write_rollout(path, out, manifest, sc.raw, force=True)
 
 
-def run_job(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
-    """One eval run (in a worker): ``job`` is :meth:`Job.to_dict`, ``settings`` as :func:`default_settings`."""
+def run_job(job: Mapping[str, Any], settings: Mapping[str, Any], service: str | None = None) -> dict[str, Any]:
+    """One eval run (in a worker): ``job`` is :meth:`Job.to_dict`, ``settings`` as :func:`default_settings`;
+    ``service``: the address of a planner service to plan on (:mod:`stages.plan.service`), else plan here."""
     seed = int(job["seed"])
     try:
+        planner_service_mod.use_service(service)
         sc = parse_scenario(job["scenario"], f"{job['scenario'].get('name', '?')} (seed {seed})")
         cfg = resolve(sc, seed, job["start"], settings)
         inputs = execute_stage.load_inputs(sc, cfg, policy=settings["policy"], dataset=settings["dataset"])
@@ -201,11 +212,12 @@ def gpu_available() -> bool:
     return plugin and (Path("/dev/nvidia0").exists() or shutil.which("nvidia-smi") is not None)
 
 
-def worker_env(workers: int, gpu: bool, *, ray: bool = False) -> dict[str, str]:
-    """Environment of the worker processes / Ray tasks (set before they import JAX)."""
+def worker_env(workers: int, gpu: bool, *, ray: bool = False, service: bool = False) -> dict[str, str]:
+    """Environment of the worker processes / Ray tasks (set before they import JAX). With the planner
+    ``service`` the workers plan there and run only the policy, on the CPU."""
     env = {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), "JAX_COMPILATION_CACHE_DIR": compile_cache_dir(),
            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    if gpu and not ray:
+    if gpu and not ray and not service:
         env.update(XLA_PYTHON_CLIENT_PREALLOCATE="false", XLA_PYTHON_CLIENT_MEM_FRACTION=f"{min(0.9 / workers, 0.75):.3f}")
     else:
         env["JAX_PLATFORMS"] = "cpu"
@@ -221,21 +233,35 @@ def _init_worker(env: Mapping[str, str]) -> None:
     os.environ.update(env)
 
 
-def _ray_task(job: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
-    return run_job(job, settings)
+def _ray_task(job: Mapping[str, Any], settings: Mapping[str, Any], service: str | None = None) -> dict[str, Any]:
+    return run_job(job, settings, service)
 
 
 OnRecord = Callable[[dict[str, Any]], None]
 
 
+def service_default() -> bool:
+    """Whether ``gmmloco eval`` plans on a planner service when not told: where a GPU is present (checked
+    without starting JAX here). On the 2-core CPU it is off: measured slower there (docs/eval.md)."""
+    return gpu_available()
+
+
+def start_service(batch_size: int) -> planner_service_mod.PlannerService:
+    """A planner service in this process for ``batch_size`` workers (JAX's compilation cache on)."""
+    use_compile_cache()
+    return planner_service_mod.PlannerService(batch_size).start()
+
+
 def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnRecord, *, workers: int | None = None,
-             ray_address: str | None = None) -> None:
-    """Run ``jobs``; ``on_record(record)`` is called in this process as each finishes (any order)."""
+             ray_address: str | None = None, planner_service: bool | None = None) -> dict[str, Any] | None:
+    """Run ``jobs``; ``on_record(record)`` is called in this process as each finishes (any order).
+    ``planner_service``: plan on a planner service in this process (None: :func:`service_default`); used
+    with more than one job and more than one worker (or Ray). Returns the service's stats, or None."""
     if not jobs:
-        return
+        return None
+    use = (service_default() if planner_service is None else bool(planner_service)) and len(jobs) > 1
     if ray_address:
-        _run_ray(jobs, settings, on_record, ray_address, workers)
-        return
+        return _run_ray(jobs, settings, on_record, ray_address, workers, use)
     workers = min(workers or cpu_count(), len(jobs))
     if workers < 1:
         raise UsageError(f"--workers must be at least 1, got {workers}")
@@ -243,11 +269,13 @@ def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
         use_compile_cache()
         for job in jobs:
             on_record(run_job(job.to_dict(), settings))
-        return
-    env = worker_env(workers, gpu_available())
+        return None
+    svc = start_service(workers) if use else None
+    address = svc.address if svc is not None else None
+    env = worker_env(workers, gpu_available(), service=svc is not None)
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(env,))
     try:
-        pending = {pool.submit(run_job, job.to_dict(), dict(settings)) for job in jobs}
+        pending = {pool.submit(run_job, job.to_dict(), dict(settings), address) for job in jobs}
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -259,10 +287,13 @@ def run_jobs(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
         raise
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+        if svc is not None:
+            svc.close()
+    return svc.stats() if svc is not None else None
 
 
 def _run_ray(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnRecord, address: str,
-             num_cpus: int | None) -> None:
+             num_cpus: int | None, use_service: bool = False) -> dict[str, Any] | None:
     try:
         import ray
         from ray.exceptions import RayTaskError
@@ -277,7 +308,10 @@ def _run_ray(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
             raise UsageError(f"--ray-address {address}: cannot connect to Ray ({str(exc).splitlines()[0]})") from exc
         started = True
     task = ray.remote(num_cpus=1)(_ray_task).options(runtime_env={"env_vars": worker_env(1, False, ray=True)})
-    pending = [task.remote(job.to_dict(), dict(settings)) for job in jobs]
+    # the service's batches: at most one request per task running at a time
+    svc = start_service(min(len(jobs), int(ray.cluster_resources().get("CPU", 1)))) if use_service else None
+    service = svc.address if svc is not None else None
+    pending = [task.remote(job.to_dict(), dict(settings), service) for job in jobs]
     try:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
@@ -295,3 +329,6 @@ def _run_ray(jobs: Sequence[Job], settings: Mapping[str, Any], on_record: OnReco
             ray.cancel(ref, force=True)
         if started:
             ray.shutdown()
+        if svc is not None:
+            svc.close()
+    return svc.stats() if svc is not None else None

@@ -87,8 +87,10 @@ def _reusable(store: RunStore, out: Path, fp: str, resume: bool, force: bool) ->
 
 def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: str | Path, *, workers: int | None = None,
         ray_address: str | None = None, resume: bool = False, force: bool = False, progress: Progress | None = None,
-        command: str | None = None) -> dict[str, Any]:
-    """Run (or resume) the eval; returns {aggregate, records, reused, ran, wall_seconds, out, summary, plot}."""
+        command: str | None = None, planner_service: bool | None = None) -> dict[str, Any]:
+    """Run (or resume) the eval; returns {aggregate, records, reused, ran, wall_seconds, out, summary, plot,
+    planner_service}. ``planner_service``: plan on a planner service (:func:`stages.eval.runner.run_jobs`;
+    None: where a GPU is present); the result's ``planner_service`` holds its stats (None: not used)."""
     t0 = time.perf_counter()
     paths = outputs(out)
     out = paths["out"]
@@ -116,7 +118,7 @@ def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: s
             progress(len(done), len(jobs), f"success {ok}/{len(done)}, seed {rec['seed']}: "
                                            + ("ok" if rec["success"] else "; ".join(rec["failures"])))
 
-    run_jobs(todo, settings, on_record, workers=workers, ray_address=ray_address)
+    service = run_jobs(todo, settings, on_record, workers=workers, ray_address=ray_address, planner_service=planner_service)
     records = [done[j.seed] for j in jobs]
     agg = summarise(records, settings["mode"])
     used = {k: v for r in records for k, v in r.get("inputs", {}).items()}
@@ -129,4 +131,4 @@ def run(target: Target, jobs: Sequence[Job], settings: Mapping[str, Any], out: s
     report.plot_grid(paths["plot"], records, title=title, force=True)
     store.remove()
     return {"aggregate": agg, "records": records, "reused": reused, "ran": len(todo),
-            "wall_seconds": time.perf_counter() - t0, **{k: str(v) for k, v in paths.items()}}
+            "wall_seconds": time.perf_counter() - t0, "planner_service": service, **{k: str(v) for k, v in paths.items()}}

@@ -51,22 +51,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stages.plan.planner import Planner, WarmStart, build_task, iteration_capacity
+from stages.plan import service
+from stages.plan.planner import Planner, WarmStart, build_task, shared_planner
 from stages.plan.stage import horizon_steps, planner_spec
 from stages.robot.representation import CONTACT
 from stages.vae.api import StartState
 
-#: compiled planners of this process, by (model, spec): runs in one process (``gmmloco eval`` workers)
-#: compile each planner once. The iteration count is a runtime input of a planner, so specs that differ
-#: only in it share one (callers pass ``iterations=`` to every plan; see Planner.plan)
-_PLANNERS: dict[tuple[int, Any], Planner] = {}
-
 
 def cached_planner(model: Any, spec: Any) -> Planner:
-    key = (id(model), dataclasses.replace(spec, iterations=iteration_capacity(spec.iterations)))
-    if key not in _PLANNERS:
-        _PLANNERS[key] = Planner(model, spec)
-    return _PLANNERS[key]
+    """The planner of this process for (model, spec) (:func:`stages.plan.planner.shared_planner`: runs in one
+    process compile each planner once), or, where this process was pointed at a planner service
+    (:func:`stages.plan.service.use_service`: ``gmmloco eval`` workers with the service on), a
+    :class:`stages.plan.service.RemotePlanner` that plans there."""
+    client = service.current_client()
+    return client.planner(model, spec) if client is not None else shared_planner(model, spec)
 
 
 class MpcPlanner:

@@ -420,17 +420,16 @@ class Planner:
         seconds = 0.0
         for warm, idx in zip((False, True), groups, strict=True):
             for c in range(0, len(idx), B):
-                chunk = idx[c:c + B]
-                chunk = chunk + [chunk[-1]] * (B - len(chunk))  # padding: copies of the last request
-                pick = lambda seq: [seq[i] for i in chunk]  # noqa: E731
+                real = idx[c:c + B]
+                chunk = real + [real[-1]] * (B - len(real))  # padding: copies of the last request
                 t0 = time.perf_counter()
-                args = self._prepare_batch(pick(starts), pick(tasks), pick(keys), pick(iters),
-                                           pick(warms) if warm else None)
+                args = self._prepare_batch([starts[i] for i in chunk], [tasks[i] for i in chunk], [keys[i] for i in chunk],
+                                           [iters[i] for i in chunk], [warms[i] for i in chunk] if warm else None)
                 compiling = self._compile_batched(args, warm)
                 res = jax.device_get(self._compiled[("batch", warm, self._signature(args))](*args))
                 seconds += time.perf_counter() - t0 - compiling
-                for j, i in enumerate(chunk[:len(idx[c:c + B])]):
-                    out[i] = _crop_trace(jax.tree.map(lambda a: a[j], res), iters[i])  # noqa: B023
+                for j, i in enumerate(real):
+                    out[i] = _crop_trace(jax.tree.map(lambda a, j=j: a[j], res), iters[i])
         return out, seconds  # type: ignore[return-value]
 
     @property
@@ -441,6 +440,20 @@ class Planner:
         """Weighted reward terms of a batch of samples zs [B, D] (numpy dict of [B] arrays)."""
         s, t = _f32(StartState(*start)), _f32(task)
         return jax.device_get(self._terms_fn(jnp.asarray(zs, jnp.float32), s, t))
+
+
+#: compiled planners of this process, by (model, spec): runs in one process (``gmmloco eval`` workers, a
+#: planner service) compile each planner once. The iteration count is a runtime input of a planner, so
+#: specs that differ only in it share one (callers pass ``iterations=`` to every plan; see Planner.plan)
+_PLANNERS: dict[tuple[int, Any], Planner] = {}
+
+
+def shared_planner(model: Any, spec: PlannerSpec) -> Planner:
+    """This process's :class:`Planner` for ``model`` and ``spec`` (made on first use, then reused)."""
+    key = (id(model), dataclasses.replace(spec, iterations=iteration_capacity(spec.iterations)))
+    if key not in _PLANNERS:
+        _PLANNERS[key] = Planner(model, spec)
+    return _PLANNERS[key]
 
 
 def _crop_trace(res: PlanResult, n: int) -> PlanResult:

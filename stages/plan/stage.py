@@ -206,14 +206,22 @@ def horizon_steps(cfg: dict[str, Any], dt: float = CONTROL_DT) -> int:
     return max(1, int(round(cfg["horizon_s"] / dt)))
 
 
+#: the JAX backend plans run on when that is not this process's: set by stages.plan.service.use_service to
+#: the planner service's (a worker with JAX on the CPU whose plans run on the service's GPU); None: this one's
+PLANNER_BACKEND: str | None = None
+
+
 def eta_search_for_backend(choice: str) -> str:
     """"auto": the reference while-loop on CPU; on accelerators the "parallel" driver, which visits the
     same midpoints with ~6 sequential device steps instead of ~25 loop round trips per update."""
     if choice != "auto":
         return choice
-    import jax
+    backend = PLANNER_BACKEND
+    if backend is None:
+        import jax
 
-    return "while" if jax.default_backend() == "cpu" else "parallel"
+        backend = jax.default_backend()
+    return "while" if backend == "cpu" else "parallel"
 
 
 def planner_spec(cfg: dict[str, Any], kind: str, T: int, progress_reports: int = 0) -> PlannerSpec:
