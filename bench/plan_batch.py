@@ -17,8 +17,8 @@ batch seconds: each plan waits for its batch). Row ``lone`` is ``Planner.plan`` 
 comparison.
 
 eval: ``gmmloco eval`` of the given scenario with ``--planner-service`` and with ``--no-planner-service``
-(``--service``: which, in that order), each a fresh process with its own output and a fresh
-compilation cache folder per mode (``--cache``: share one instead); the off run may take fewer seeds
+(``--service``: which, in that order, e.g. ``on,off,on``), each a fresh process with its own output and
+a fresh compilation cache folder (``--cache``: one for all, e.g. to compare runs on a warm cache); the off run may take fewer seeds
 (``--off-seeds``, e.g. on a GPU where per-process planners are slow). Reports each run's wall seconds
 (compilation included), success, plan seconds p50 / p95 (for MPC: the replans, as the runs waited for
 them) and the service's batch statistics.
@@ -129,11 +129,11 @@ def bench_eval(args) -> dict:
     work = Path(tempfile.mkdtemp(prefix="gmmloco-plan-batch-"))
     report = {"machine": machine(), "part": "eval", "scenario": args.scenario, "mode": "mpc" if args.mpc else "open_loop",
               "runs": []}
-    for mode in args.service.split(","):
+    for i, mode in enumerate(args.service.split(",")):
         if mode not in ("on", "off"):
-            raise SystemExit(f"--service takes on and/or off, got {mode!r}")
+            raise SystemExit(f"--service takes on and/or off (e.g. on,off,on), got {mode!r}")
         seeds = args.off_seeds if mode == "off" and args.off_seeds else args.seeds
-        out = work / f"eval-{mode}.h5"
+        out = work / f"eval-{i}-{mode}.h5"
         cmd = [sys.executable, "-m", "gmmloco_cli", "eval", "--scenario", args.scenario, "--seeds", seeds,
                "--out", str(out), "--json", "--planner-service" if mode == "on" else "--no-planner-service"]
         cmd += ["--mpc"] if args.mpc else []
@@ -142,7 +142,7 @@ def bench_eval(args) -> dict:
         cmd += ["--duration", str(args.duration)] if args.duration else []
         for s in args.set:
             cmd += ["--set", s]
-        cache = args.cache or str(work / f"jaxcache-{mode}")
+        cache = args.cache or str(work / f"jaxcache-{i}-{mode}")
         env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]),
                "JAX_COMPILATION_CACHE_DIR": cache}
         t0 = time.perf_counter()

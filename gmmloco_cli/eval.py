@@ -97,9 +97,11 @@ def eval_cmd(
         if scenes_only:
             emit({"scenes": len(jobs), "folder": str(write_scene)}, as_json=as_json, title="eval --scenes-only")
             return
-    where = f"Ray ({ray_address})" if ray_address else f"{min(workers or runner.cpu_count(), len(jobs))} local worker(s)"
-    if runner.service_default() if planner_service is None else planner_service:
-        where += ", a planner service"
+    n_workers = min(workers or runner.cpu_count(), len(jobs))
+    where = f"Ray ({ray_address})" if ray_address else f"{n_workers} local worker(s)"
+    if (runner.service_default() if planner_service is None else planner_service) and len(jobs) > 1 and (
+            ray_address or n_workers > 1):
+        where += " planning on a planner service in this process"
     log(f"eval: {target.name} ({mode}), {len(jobs)} seeds ({seed_list[0]}..{seed_list[-1]}), {where} -> {out}")
     command = " ".join(shlex.quote(a) for a in ["gmmloco", *sys.argv[1:]])
     with progress() as pr:

@@ -45,7 +45,7 @@ def test_eval_records_are_the_same_with_and_without_the_planner_service(run_cli,
     started = []
 
     def batching_service(batch_size):
-        started.append(PlannerService(batch_size, window_s=5.0, lone_unbatched=False).start())
+        started.append(PlannerService(batch_size, window_s=5.0, batched=True).start())
         return started[-1]
 
     monkeypatch.setattr(runner, "start_service", batching_service)

@@ -91,7 +91,7 @@ def test_planner_service_answers_each_worker_with_its_own_plan(model):
     planner.compile_batch(*reqs[0][:3], BATCH)  # (done by the test above)
     compiled = planner.num_compilations
     results, errors_ = [None] * 3, []
-    with PlannerService(BATCH, window_s=2.0, models={model.model_id: model}, lone_unbatched=True) as svc:
+    with PlannerService(BATCH, window_s=2.0, models={model.model_id: model}, batched=True) as svc:
         gate = threading.Barrier(3)
 
         def worker(i):

@@ -23,10 +23,13 @@ planner (model and :class:`PlannerSpec` apart from the iteration count, so open-
 plans, replans and fallbacks of the same settings share a group per spec) and by cold / warm start. A
 group is one :meth:`Planner.plan_batch` call padded to ``batch_size`` (one compilation per planner,
 batch size and cold / warm, whatever the scenes and iteration counts); requests that arrive while a
-batch runs make up the next one. With ``lone_unbatched`` (default: on the CPU backend, where padding costs
-compute) a group of one request is planned by :meth:`Planner.plan` instead. A batched plan equals the
-lone plan of the same request to float tolerance (tests/test_plan_batch.py), so results do not depend
-on which requests a plan was batched with.
+batch runs make up the next one. A batched plan equals the lone plan of the same request to float
+tolerance (tests/test_plan_batch.py), so results do not depend on which requests a plan was batched with.
+
+``batched=False`` (the default on the CPU backend) plans every request alone (:meth:`Planner.plan`, one
+compilation per planner, in the order they came): XLA's CPU backend already spreads one plan over the
+cores, so a batch costs the sum of its plans there (on the 2-core CPU a batch of two MPC replans took
+2.5 x one), and padding would cost more; the service then shares one compiled planner among the workers.
 
 Each worker has one outstanding request at a time (an MPC run waits for its replan; the realtime driver
 plans one at a time), so ``batch_size`` = the number of workers is the most a batch holds. The
@@ -121,7 +124,7 @@ class PlannerService:
     or use it as a context manager. ``stats()``: requests, batches and seconds so far."""
 
     def __init__(self, batch_size: int, *, window_s: float = DEFAULT_WINDOW_S, host: str | None = None,
-                 port: int = 0, models: Mapping[str, Any] | None = None, lone_unbatched: bool | None = None):
+                 port: int = 0, models: Mapping[str, Any] | None = None, batched: bool | None = None):
         if int(batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         self.batch_size = int(batch_size)
@@ -133,7 +136,7 @@ class PlannerService:
         name = socket.gethostname() if host in ("0.0.0.0", "::") else host
         self._address = f"{name}:{self._listener.address[1]}:{self._authkey.hex()}"
         self._models: dict[str, Any] = dict(models or {})
-        self._lone = lone_unbatched
+        self._batched = batched
         self._queue: queue.Queue[_Request] = queue.Queue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -148,8 +151,8 @@ class PlannerService:
 
     def start(self) -> PlannerService:
         self.info = {"backend": jax.default_backend(), "device": device_name()}  # JAX starts here, in this thread
-        if self._lone is None:
-            self._lone = self.info["backend"] == "cpu"
+        if self._batched is None:
+            self._batched = self.info["backend"] != "cpu"
         for target, name in ((self._accept, "accept"), (self._serve, "plan")):
             t = threading.Thread(target=target, name=f"gmmloco-planner-service-{name}", daemon=True)
             t.start()
@@ -181,7 +184,7 @@ class PlannerService:
     def stats(self) -> dict[str, Any]:
         s = dict(self._stats)
         s["mean_batch"] = s["requests"] / s["batches"] if s["batches"] else 0.0
-        return {**s, "batch_size": self.batch_size, "window_s": self.window_s, **self.info}
+        return {**s, "batch_size": self.batch_size if self._batched else 1, "window_s": self.window_s, **self.info}
 
     # -- connections ------------------------------------------------------------------------------
 
@@ -261,35 +264,41 @@ class PlannerService:
         return shared_planner(model, r.spec)
 
     def _compile(self, group: list[_Request]) -> list[float]:
-        """Compile the batched planner (and the lone one, with ``lone_unbatched``) for these shapes: the
-        first request of a group compiles, the others find it done (0 s)."""
+        """Compile the planner for these shapes (batched: for batches of ``batch_size``): the first request
+        of a group compiles, the others find it done (0 s)."""
         out = []
         for r in group:
             planner = self._planner(r)
-            secs = planner.compile_batch(r.start, r.task, r.key, self.batch_size, warm=r.warm)
-            if self._lone:
-                secs += planner.compile(r.start, r.task, r.key, warm=r.warm)
+            secs = (planner.compile_batch(r.start, r.task, r.key, self.batch_size, warm=r.warm) if self._batched
+                    else planner.compile(r.start, r.task, r.key, warm=r.warm))
             self._stats["compile_seconds"] += secs
             out.append(secs)
         return out
 
     def _plan(self, group: list[_Request]) -> list[tuple[PlanResult, dict]]:
         planner = self._planner(group[0])
-        if len(group) == 1 and self._lone:
-            r = group[0]
-            res, secs = planner.plan(r.start, r.task, r.key, warm=r.warm, iterations=r.iterations)
-            results = [res]
-        else:
-            results, secs = planner.plan_batch([r.start for r in group], [r.task for r in group], [r.key for r in group],
-                                               [r.iterations for r in group], [r.warm for r in group],
-                                               batch_size=self.batch_size)
-        s = self._stats
-        s["requests"] += len(group)
-        s["batches"] += -(-len(group) // self.batch_size)
-        s["largest_batch"] = max(s["largest_batch"], len(group))
-        s["plan_seconds"] += secs
-        info = {"batch": len(group), "batch_seconds": float(secs)}
-        return [(res, info) for res in results]
+        if self._batched:
+            calls = [group]
+        else:  # one at a time
+            calls = [[r] for r in group]
+        out = []
+        for call in calls:
+            if self._batched:
+                results, secs = planner.plan_batch([r.start for r in call], [r.task for r in call], [r.key for r in call],
+                                                   [r.iterations for r in call], [r.warm for r in call],
+                                                   batch_size=self.batch_size)
+            else:
+                r = call[0]
+                res, secs = planner.plan(r.start, r.task, r.key, warm=r.warm, iterations=r.iterations)
+                results = [res]
+            s = self._stats
+            s["requests"] += len(call)
+            s["batches"] += -(-len(call) // (self.batch_size if self._batched else 1))
+            s["largest_batch"] = max(s["largest_batch"], min(len(call), self.batch_size))
+            s["plan_seconds"] += secs
+            info = {"batch": len(call), "batch_seconds": float(secs)}
+            out += [(res, info) for res in results]
+        return out
 
 
 #: models the services of this process loaded, by path: a later service (the next eval of a session, a
