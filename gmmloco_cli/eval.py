@@ -36,7 +36,7 @@ def eval_cmd(
     num: int | None = typer.Option(None, "--num", help="Seeds 0..N-1 (instead of --seeds)."),
     workers: int | None = typer.Option(None, "--workers", "-j", help="Local worker processes [one per CPU core]; with --ray-address local: the local Ray cluster's CPUs."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Run the runs as Ray tasks: 'auto', 'local' or ray://host:port."),
-    planner_service: bool | None = typer.Option(None, "--planner-service/--no-planner-service", help="Plan every run's plans in this process, batched over the runs, while the workers simulate on the CPU [on where a GPU is present; see docs/eval.md]."),
+    planner_service: bool | None = typer.Option(None, "--planner-service/--no-planner-service", help="Plan every run's plans in this process (batched over the runs on a GPU) while the workers simulate on the CPU [on where a GPU is present or the CPU has at most 2 cores; docs/eval.md]."),
     delay: str = typer.Option("15", "--delay", help="MPC optimisation delay in control steps (0, 7, 15 ...), 'auto' (measured) or 'realtime' (as execute --realtime: wall-clock runs; give each its cores, e.g. --workers 1 on a small CPU)."),
     sets: list[str] = typer.Option([], "--set", help="Override a config key of every run, e.g. --set iterations=2 (repeatable)."),
     config_file: Path | None = typer.Option(None, "--config", help="YAML/JSON file overriding config keys of every run."),

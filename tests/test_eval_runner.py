@@ -16,8 +16,9 @@ from stages.eval.store import read_evaluation
 
 ROOT = Path(__file__).resolve().parents[1]
 ART = ROOT / "artifacts"
+# --no-planner-service: every Ray task and worker plans itself (tests/test_eval_service.py runs the service)
 TINY = ("eval", "--scenario", "two_goal_mpc", "--mpc", "--seeds", "0-1", "--duration", "2", "--set", "mpc.iterations=2",
-        "--json")
+        "--no-planner-service", "--json")
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ happened, the input paths, the JAX device).
 Backends (:func:`run_jobs`):
 
 - local (default): ``workers`` processes (``spawn``; default one per CPU core). Without a GPU the
-  workers run JAX on the CPU (``JAX_PLATFORMS=cpu``); with one they share it, each allowed
+  workers run JAX on the CPU (``JAX_PLATFORMS=cpu``); with one (and no planner service) they share it, each allowed
   ``XLA_PYTHON_CLIENT_MEM_FRACTION`` = 0.9 / workers of its memory and allocating on demand
   (``XLA_PYTHON_CLIENT_PREALLOCATE=false``). ``workers=1`` runs the jobs in this process.
 - Ray (``ray_address``: ``auto``, ``local`` or ``ray://host:port``): one task per job (1 CPU, JAX on
@@ -16,14 +16,16 @@ Backends (:func:`run_jobs`):
   driver's ``MENAGERIE_ROOT``; on a multi-node cluster both must exist on every node.
 
 Planner service (``planner_service``; ``gmmloco eval --planner-service``, default on where a GPU is
-present): this process runs a :class:`stages.plan.service.PlannerService` that owns JAX's device and
-plans for every worker, gathering the requests of many runs (open-loop plans, MPC first plans, replans,
-fallbacks) into batches; the workers (local processes or Ray tasks, which get its address as an
-argument) run the simulation and the policy with JAX on the CPU and wait for their plans. One
-compilation per planner serves every run, and a batch of 16 replans costs the GPU about what one does.
-It is used when more than one run is asked for and there is more than one worker (or Ray). Results do
-not depend on it: a batched plan equals the lone plan of the same seed to float tolerance
-(tests/test_plan_batch.py), and an eval gives the same records with it on or off (tests/test_eval_service.py).
+present and on CPUs of up to 2 cores: :func:`service_default`): this process runs a
+:class:`stages.plan.service.PlannerService` that owns JAX's device and plans for every worker, gathering
+the requests of many runs (open-loop plans, MPC first plans, replans, fallbacks) into batches on a GPU
+(one at a time on the CPU backend, where a batch costs the sum of its plans); the workers (local
+processes or Ray tasks, which get its address as an argument) run the simulation and the policy with
+JAX on the CPU and wait for their plans. One compilation per planner serves every run
+(``bench/plan_batch.py`` measures what a batch costs). It is used when more than one run is asked for
+and there is more than one worker (or Ray). Results do not depend on it: a batched plan equals the lone
+plan of the same seed to float tolerance (tests/test_plan_batch.py), and an eval gives the same records
+with it on or off (tests/test_eval_service.py).
 
 Without the service every worker compiles the planners itself (once: every scene within the plan config's
 obstacle capacities has the same array shapes); it keeps loaded models so later runs reuse the compiled
@@ -240,10 +242,17 @@ def _ray_task(job: Mapping[str, Any], settings: Mapping[str, Any], service: str 
 OnRecord = Callable[[dict[str, Any]], None]
 
 
+#: CPU-only machines with at most this many cores plan on the planner service by default (measured on the
+#: 2-core CPU: not slower than per-process workers with a warm compilation cache, faster with a cold one,
+#: docs/eval.md); larger ones keep per-process workers (not measured: the service plans one request at a
+#: time there, which may not use their cores)
+SERVICE_MAX_CPUS = 2
+
+
 def service_default() -> bool:
     """Whether ``gmmloco eval`` plans on a planner service when not told: where a GPU is present (checked
-    without starting JAX here). On the 2-core CPU it is off: measured slower there (docs/eval.md)."""
-    return gpu_available()
+    without starting JAX here), or on a CPU of at most :data:`SERVICE_MAX_CPUS` cores."""
+    return gpu_available() or cpu_count() <= SERVICE_MAX_CPUS
 
 
 def start_service(batch_size: int) -> planner_service_mod.PlannerService:

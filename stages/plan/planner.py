@@ -15,6 +15,9 @@ change (e.g. a scenario with more obstacles than the padded capacity)::
     result, seconds = planner.plan(new_start, task, key)            # numpy PlanResult
     # warm start: component 0 begins at a given mean (e.g. the previous plan moved to the new start)
     result, seconds = planner.plan(new_start, task, key, warm=WarmStart(mean, std))
+    # many requests in one call (the vmap of the same computation; each result = its lone plan, to float
+    # tolerance), padded to a fixed batch size so that one compilation serves every batch
+    results, seconds = planner.plan_batch(starts, tasks, keys, iterations, batch_size=16)
 
 The result holds the decoded best sample of the final iteration (Algorithm 2, line 9: the samples the
 last iteration drew and scored), the best of those per component, a few samples of the final mixture
