@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from stages.eval import runner
@@ -28,7 +29,7 @@ def same_records(a: list[dict], b: list[dict]) -> None:
     for x, y in zip(a, b, strict=True):
         assert x["key"] == y["key"] and x["failures"] == y["failures"]
         assert len(x["base_xy"]) == len(y["base_xy"])
-        assert x["base_xy"] == pytest.approx(y["base_xy"], abs=2e-3)
+        np.testing.assert_allclose(x["base_xy"], y["base_xy"], atol=2e-3)
         mx, my = x["metrics"], y["metrics"]
         assert len(mx["plan_seconds"]) == len(my["plan_seconds"]) >= 2  # the first plan and a replan
         for k in ("goals_visited", "collision_steps", "fell"):
@@ -36,7 +37,7 @@ def same_records(a: list[dict], b: list[dict]) -> None:
         assert mx["final_goal_error_m"] == pytest.approx(my["final_goal_error_m"], abs=2e-3)
 
 
-@pytest.mark.full  # ~5 min on 2 cores: two planner compilations (lone, batched), a Ray instance, worker processes
+@pytest.mark.full  # 1-2 min on 2 cores: two planner compilations (lone, batched), a Ray instance, worker processes
 @pytest.mark.filterwarnings("ignore:os.fork")
 def test_eval_records_are_the_same_with_and_without_the_planner_service(run_cli, tmp_path, monkeypatch):
     if not all((ART / f).exists() for f in ("policy.h5", "vae-ar-nocontact.h5")):

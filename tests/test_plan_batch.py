@@ -137,7 +137,7 @@ def test_planner_service_errors_come_back_to_the_worker(model, tmp_path):
         ServiceClient(svc.address)
 
 
-@pytest.mark.full  # ~4 min on 2 cores: the polish stages (the polish-only one on the hole scene) and warm starts
+@pytest.mark.full  # ~3 min on 2 cores: the polish stages (the polish-only one on the hole scene) and warm starts
 def test_batched_plans_with_polish_and_warm_starts_equal_lone_plans(model):
     opts = {**OPTS, "polish.steps": 3, "polish.only_steps": 2, "polish.fine_steps": 2}
     planner, reqs = requests(model, opts)
