@@ -82,8 +82,7 @@ def test_planner_compiles_once_for_new_weights_goals_obstacles_and_starts(ar_mod
 
 def test_one_compiled_planner_serves_other_scenes_and_iteration_budgets(ar_model):
     """Scenes with other obstacle counts (within the default capacities), with holes or none, with or
-    without the path distance, and other iteration budgets all run on one compilation; a budget run
-    through the bigger planner gives the plan a planner built for that budget gives."""
+    without the path distance, and other iteration budgets all run on one compilation."""
     opts = {"horizon_s": 0.8, "components": 3, "samples": 8, "polish.steps": 3, "polish.only_steps": 2,
             "polish.fine_steps": 2}
     key = jax.random.PRNGKey(4)
@@ -98,19 +97,9 @@ def test_one_compiled_planner_serves_other_scenes_and_iteration_budgets(ar_model
         res, _ = planner.plan(start, build_task(sc, cfg, T), key, iterations=iters)
         assert res.trace["elbo"].shape == (iters,)
     assert planner.num_compilations == 1
-    # 4 iterations through the planner built for 7 == a planner built for 4 (and the same key)
-    sc = load_scenario("step_crosswalk")
-    cfg = stage.resolve_config(sc, "autoregressive", options={**opts, "iterations": 4})
-    T = stage.horizon_steps(cfg)
-    own = Planner(ar_model, stage.planner_spec(cfg, "autoregressive", T))
-    start, _ = make_start("standing", sc.start_xy, sc.start_yaw)
-    task = build_task(sc, cfg, T)
-    a, _ = planner.plan(start, task, key, iterations=4)
-    b, _ = own.plan(start, task, key)
-    np.testing.assert_allclose(a.best_z, b.best_z, rtol=1e-5, atol=1e-5)
-    assert float(a.best_reward) == pytest.approx(float(b.best_reward), rel=1e-5)
+    # (that n iterations through a bigger loop give what a loop of n gives: tests/test_gmmvi.py)
     with pytest.raises(ValueError, match="iterations must be in"):
-        planner.plan(start, task, key, iterations=planner.max_iterations + 1)
+        planner.plan(start, build_task(sc, cfg, T), key, iterations=planner.max_iterations + 1)
 
 
 def test_polish_only_terms_act_in_the_polish_and_not_in_the_gmmvi_run(ar_model):
