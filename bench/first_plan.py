@@ -2,7 +2,7 @@
 from an earlier run of the same model (issue: one compiled planner for every scene).
 
     python bench/first_plan.py [--vae autoregressive] [--mode open_loop|mpc|both] [--iterations 20]
-                               [--cache DIR] [--out FILE.json]
+                               [--polish 40] [--cache DIR] [--out FILE.json]
 
 Each case runs ``gmmloco plan`` (open loop) or ``gmmloco execute --mpc --duration 1`` (MPC: the first plan
 and one replan) as a fresh process, with ``JAX_COMPILATION_CACHE_DIR`` set to a cache folder that starts
@@ -11,7 +11,9 @@ the cache), then several scenes written here that no run has seen (other obstacl
 circles, rotated strips, no obstacle at all, another iteration budget). For each it reports the wall
 time of the whole command (imports, model loading, tracing, compiling or loading from the cache,
 planning), the command's own ``compile_seconds`` (tracing + compiling or cache loading of the planner)
-and ``plan_seconds``. ``--iterations`` keeps the plans short: the point is what comes before them.
+and ``plan_seconds``. ``--iterations`` and ``--polish`` (the open-loop polish stages' Adam steps, each;
+every case uses the same, so they share one compiled planner) keep the plans short: the point is what
+comes before them.
 Speed is measured here, never asserted in tests. Numbers are for the machine this runs on.
 """
 
@@ -81,6 +83,7 @@ def main() -> None:
     ap.add_argument("--vae", default="autoregressive")
     ap.add_argument("--mode", default="both", choices=("open_loop", "mpc", "both"))
     ap.add_argument("--iterations", type=int, default=20)
+    ap.add_argument("--polish", type=int, default=40, help="open loop: polish.steps, only_steps and fine_steps")
     ap.add_argument("--cache", default=None, help="compilation cache folder (default: a new, empty one)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -106,6 +109,7 @@ def main() -> None:
                 iters = 2 * args.iterations if "iterations" in label else args.iterations
                 cmd = gm + ["plan", "--scenario", scen, "--vae", args.vae, "--iterations", str(iters),
                             "--out", str(work / f"p{i}.h5"), "--json", "--force"]
+                cmd += [a for k in ("steps", "only_steps", "fine_steps") for a in ("--set", f"polish.{k}={args.polish}")]
             row = {"mode": mode, "scene": label, **run_case(cmd, env)}
             report["rows"].append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)

@@ -139,9 +139,10 @@ def plan(
     log(f"plan: {sc.name} with {vae_label} ({model.kind}), {cfg['horizon_s']} s, {cfg['iterations']} iterations, "
         f"{cfg['components']} x {cfg['samples']} samples")
     with progress() as pr:
-        task = pr.task("compile + optimise", total=cfg["iterations"])
-        result = stage.run(cfg, {"model": model, "scenario": sc, "start": start_state},
-                           progress=lambda i, best: task.update(i, info=f"best {best:.4g}"))
+        # elapsed time only, no per-iteration callback: JAX never writes a program with a host callback to
+        # its persistent compilation cache, and with one every `gmmloco plan` compiled its planner again
+        pr.task(f"compile + optimise ({cfg['iterations']} iterations, polish)", total=None)
+        result = stage.run(cfg, {"model": model, "scenario": sc, "start": start_state})
     inputs = {"vae": vae_file}
     if start_info.get("dataset"):
         inputs["dataset"] = start_info["dataset"]

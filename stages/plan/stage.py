@@ -339,7 +339,9 @@ def run(config: dict[str, Any], inputs: dict[str, Any], *, key: Any = None, plan
     """Plan once. inputs: model (a LatentModel), scenario (Scenario), start (StartState).
 
     ``planner``: reuse a compiled planner (must match the config's static settings; its own progress
-    callback is used). ``progress``: a callable(iteration, best_log_density) for progress reports.
+    callback is used). ``progress``: a callable(iteration, best_log_density) for progress reports; it
+    becomes a host callback in the compiled planner, which JAX then never writes to its persistent
+    compilation cache (every process compiles it again), so the CLI passes none.
     """
     import jax
 
