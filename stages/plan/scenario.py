@@ -396,7 +396,7 @@ def _shape_names(sc: Scenario, holes: bool) -> list[tuple[str, str, tuple]]:
 
 def _first_inside(points: np.ndarray, shapes: list[tuple[str, str, tuple]], depth: float = 0.0) -> str | None:
     """The name of the first shape that one of ``points`` [N, 2] lies inside by more than ``depth`` m."""
-    from stages.eval.geometry import (  # numpy + scipy: only for scenes with shapes
+    from stages.geometry import (  # numpy + scipy: only for scenes with shapes
         circle_distance,
         rect_distance,
     )
