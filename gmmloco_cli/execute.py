@@ -132,7 +132,8 @@ def execute(
             from stages.execute.render import render_video
 
             plans = _plan_paths(result)
-            render_video(result.model, result.log["qpos"], video, plans=plans[0], plan_feet=plans[1], force=force, progress=pr)
+            render_video(result.model, result.log["qpos"], video, plans=plans[0], plan_feet=plans[1], force=force, progress=pr,
+                         scene=result.scene, time_s=result.log["time"])
             res["video"] = str(video)
         if html is not None:
             from stages.execute.replay import write_replay
@@ -176,7 +177,7 @@ def _plots(result, plot: Path, err_plot: Path, name: str, force: bool) -> None:
     mt = result.metrics
     top_view(plot, result.scene, lg["base_pos"][:, :2], lg["ref_base_pos"][:, :2],
              replan_steps=np.array([r.active_step for r in result.replans[1:]]), feet_contacts_xy=contact_xy[::3],
-             title=f"{name} ({mt['mode']}): goals {goals_text(mt)}, "
+             time_s=lg["time"], title=f"{name} ({mt['mode']}): goals {goals_text(mt)}, "
                    f"base err {mt['base_pos_err_m']:.3f} m, collisions {mt['collisions']}", force=force)
     err = metrics.tracking_errors(lg["base_pos"], lg["base_quat"], lg["feet_pos"], lg["ref_base_pos"], lg["ref_base_rpy"],
                                   lg["ref_feet_pos"])

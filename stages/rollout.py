@@ -8,7 +8,8 @@
                 plan_index [N]
     /replans    step [R], active_step [R], delay_steps [R], plan_seconds [R], goal_index [R], best_reward [R],
                 plan_base_pos [R, T, 3], plan_feet_pos [R, T, 4, 3], plan_contact [R, T, 4]
-    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON lists of {type: Circle|Rect, fields})
+    /scene      goals [G, 2]; attrs obstacles / step_obstacles (JSON lists of {type: Circle|Rect, fields}; a
+                moving obstacle also has its ``motion`` in the scenario schema's form, stages.motion)
     root attrs  scenario (JSON), mode; the manifest's metrics are the ``gmmloco execute --json`` result
 
 The execute stage writes it (:func:`stages.execute.store.write_rollout`) and reads it back with the scene

@@ -79,6 +79,7 @@ def test_every_family_is_feasible_over_many_seeds(name):
         raw = F.generate(name, seed)
         sc = parse_scenario(raw, f"{name} {seed}")
         assert F.check(sc, p, obstacles=fam.obstacles, holes=fam.holes) == [], (name, seed)
+        assert fam.check is None or fam.check(sc, p) == [], (name, seed)
         goals = list(sc.goal_sequence) or [sc.goal_end]
         legs = np.diff(np.asarray([sc.start_xy, *goals]), axis=0)
         n_obs = len(sc.circles) + len(sc.rectangles)
@@ -89,7 +90,8 @@ def test_every_family_is_feasible_over_many_seeds(name):
         else:
             assert p["distance_min"] - 1e-3 <= np.linalg.norm(legs[0]) <= p["distance_max"] + 1e-3
         if fam.obstacles:
-            assert p["obstacles_min"] <= n_obs <= p["obstacles_max"]
+            count = "crossers" if name == "random_crossing" else "obstacles"
+            assert p[f"{count}_min"] <= n_obs <= p[f"{count}_max"]
             assert all(p["radius_min"] - 1e-3 <= r <= p["radius_max"] + 1e-3 for _, r in sc.circles)
         else:
             assert n_obs == 0

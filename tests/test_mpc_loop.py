@@ -104,13 +104,15 @@ def test_fixed_delay_applies_plans_late_from_their_own_step():
     assert sim.plan_index == 3 and state.missed == 0
 
 
-def test_auto_delay_rounds_the_measured_time_up_and_caps_it():
+def test_auto_delay_rounds_the_measured_time_up_and_a_slow_plan_misses_slots():
     s = MpcSettings(horizon_steps=T, replan_steps=50, delay=0, delay_mode="auto")
     state, _, _ = _run(s, 120, planner=FakePlanner(seconds=0.101))  # 5.05 control steps -> 6
     assert [r.delay_steps for r in state.replans] == [6, 6]
-    state, _, planner = _run(s, 160, planner=FakePlanner(seconds=5.0))  # longer than a replan period -> 49
-    assert [r.delay_steps for r in state.replans] == [49, 49]
-    assert [r.step for r in planner.requests] == [50, 100, 150]  # the next optimisation still starts on its slot
+    # longer than a replan period (1.5 s = 75 steps): applied when it is done, as --realtime does, and the
+    # next optimisation starts then; the slot that passed meanwhile is missed
+    state, _, planner = _run(s, 260, planner=FakePlanner(seconds=1.5))
+    assert [(r.step, r.active_step, r.delay_steps) for r in state.replans] == [(50, 125, 75), (125, 200, 75)]
+    assert [r.step for r in planner.requests] == [50, 125, 200] and state.missed == 2
 
 
 def test_zero_delay_and_match_old_ref_off():

@@ -79,7 +79,7 @@ def test_thesis_geometry_and_overrides():
     ({"name": "x", "obstacles": {"rectangles": [{"center": [0, 0], "size": [1, -1]}]}},
      "'obstacles.rectangles[0].size[1]'", "> 0"),
     ({"name": "x", "obstacles": {"rectangles": [{"center": [0, 0], "size": [1, 1], "angle": 1}]}},
-     "'obstacles.rectangles[0].angle'", "center, size, yaw"),
+     "'obstacles.rectangles[0].angle'", "center, motion, size, yaw"),
     ({"name": "x", "obstacles": {"checkerboard": {}}}, "'obstacles.checkerboard'", "circles, rectangles"),
     ({"name": "x", "step_obstacles": {"checkerboard": {"center": [0, 0], "cell": 0.1, "rows": 2}}},
      "'step_obstacles.checkerboard'", "'cols'"),

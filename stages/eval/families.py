@@ -6,6 +6,11 @@ a seed and a validated parameter schema (``--family-set key=value``).
   across the way and wider patches.
 - ``random_mixed``: both, with a goal sequence of 2-4 goals (MPC visits them in turn; open loop plans
   for the first).
+- ``random_crossing``: a start and one goal 2-3 m away (a goal sequence of one, for MPC), and 1-4
+  obstacles (circles r 0.15-0.3 m, boxes of 0.2-0.5 m) crossing the straight path at 0.2-0.8 m/s at
+  constant velocity, each passing its crossing point shortly before or after a nominal 0.3 m/s walk
+  would (:func:`_draw_crossing`, :func:`crossing_problems`); ``frozen=true``: the same obstacles standing
+  still where they are at t = 0 (the baseline). Replans every 25 steps (``replan_steps``).
 
 A family's draw for a seed is a scenario mapping in the schema of :mod:`stages.plan.scenario` (start,
 goals, obstacles, step_obstacles, horizon, MPC duration), so it can be written out as a normal scenario
@@ -27,7 +32,9 @@ Every scene is feasible by construction: the generator draws until :func:`check`
 - holes are at least ``hole_gap`` apart and from obstacles (room for a foot between them);
 - the start and goals are ``stance_clearance`` away from holes (the standing feet are not in one);
 - ``random_obstacles`` / ``random_mixed``: at least one obstacle lies in the straight corridor (the
-  scene is not solved by walking straight).
+  scene is not solved by walking straight);
+- ``random_crossing``: the obstacles where they are at t = 0 pass the corridor test, and the moving
+  scene passes :func:`crossing_problems` (a way through exists in time and space), in both variants.
 """
 
 from __future__ import annotations
@@ -60,8 +67,16 @@ class Param:
     hi: float
     doc: str
     integer: bool = False
+    boolean: bool = False  # true | false (also 1 | 0)
 
-    def parse(self, family: str, key: str, value: Any) -> float | int:
+    def parse(self, family: str, key: str, value: Any) -> float | int | bool:
+        if self.boolean:
+            text = str(value).strip().lower()
+            if value is True or text in ("true", "1"):
+                return True
+            if value is False or text in ("false", "0"):
+                return False
+            raise UsageError(f"{family}: {key} must be true or false, got {value!r}")
         what = "an integer" if self.integer else "a number"
         if isinstance(value, str):
             try:
@@ -147,6 +162,10 @@ class Draft:
     rects: list = dataclasses.field(default_factory=list)
     hole_circles: list = dataclasses.field(default_factory=list)
     hole_rects: list = dataclasses.field(default_factory=list)
+    # random_crossing: a velocity (vx, vy) per circle / rectangle (centres at t = 0); one goal as a sequence
+    circle_velocity: list = dataclasses.field(default_factory=list)
+    rect_velocity: list = dataclasses.field(default_factory=list)
+    sequence: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,6 +176,8 @@ class Family:
     draw: Callable[[np.random.Generator, dict], Draft]
     obstacles: bool
     holes: bool
+    # more feasibility rules (scenario, parameters) -> problems, after :func:`check`
+    check: Callable[[Any, Mapping[str, Any]], list[str]] | None = None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -295,6 +316,147 @@ def _draw_mixed(rng, p) -> Draft:
     return d
 
 
+_CROSSING = {
+    "distance_min": Param(2.0, 1.0, 6.0, "start-goal distance range (m)"),
+    "distance_max": Param(3.0, 1.0, 6.0, "start-goal distance range (m)"),
+    "crossers_min": Param(1, 1, 8, "fewest moving obstacles", True),
+    "crossers_max": Param(4, 1, 8, "most moving obstacles", True),
+    "speed_min": Param(0.2, 0.05, 3.0, "obstacle speed range (m/s)"),
+    "speed_max": Param(0.8, 0.05, 3.0, "obstacle speed range (m/s)"),
+    "circle_fraction": Param(0.5, 0.0, 1.0, "probability that an obstacle is a circle (else a box)"),
+    "radius_min": Param(0.15, 0.05, 1.0, "circle radius range (m)"),
+    "radius_max": Param(0.3, 0.05, 1.0, "circle radius range (m)"),
+    "side_min": Param(0.2, 0.05, 1.0, "box side range (m)"),
+    "side_max": Param(0.5, 0.05, 1.0, "box side range (m)"),
+    "cross_angle": Param(0.5, 0.0, 1.2, "an obstacle moves across the path at 90 deg +- this (rad)"),
+    "cross_min": Param(0.3, 0.1, 0.9, "crossing points along the path, fraction of its length"),
+    "cross_max": Param(0.8, 0.1, 0.9, "crossing points along the path, fraction of its length"),
+    "walk_speed": Param(0.3, 0.1, 1.0, "the nominal walk the crossing times are set against (m/s)"),
+    "clearance": Param(0.5, 0.3, 1.5, "the nominal walk's base centre keeps this from every obstacle at every time (m)"),
+    "gap_min": Param(0.3, 0.0, 5.0, "an obstacle passes its crossing point this long (s) before or after the nominal walk's window"),
+    "gap_max": Param(2.0, 0.0, 10.0, "an obstacle passes its crossing point this long (s) before or after the nominal walk's window"),
+    "replan_steps": Param(25, 10, 50, "mpc.replan_steps of the scene (control steps between replans)", True),
+    "frozen": Param(False, 0, 1, "the same obstacles standing still where they are at t = 0 (the baseline)", boolean=True),
+}
+
+
+#: s between the times at which the crossing checks look at the scene
+CROSSING_DT = 0.05
+
+
+def _duration(p: Mapping[str, Any], length: float) -> float:
+    """The MPC duration of a scene whose straight path through the goals is ``length`` m long (s)."""
+    return float(round(5.0 + p["seconds_per_m"] * length))
+
+
+def _nominal_walk(a: np.ndarray, b: np.ndarray, p: Mapping[str, Any], duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """(times [N], base xy [N, 2]) of the nominal walk: straight from a to b at walk_speed from t = 0, then
+    standing at b, every CROSSING_DT over the run."""
+    t = np.arange(0.0, duration + 1e-9, CROSSING_DT)
+    L = max(float(np.linalg.norm(b - a)), 1e-9)
+    return t, a + np.minimum(p["walk_speed"] * t / L, 1.0)[:, None] * (b - a)
+
+
+def _crosser_problem(kind: str, g: tuple, track: np.ndarray, moving: bool, walk: np.ndarray, t: np.ndarray,
+                     path: np.ndarray, p: Mapping[str, Any]) -> str | None:
+    """Why one obstacle (its centre ``track`` [N, 2] at times t) breaks the crossing rules, None if it does not."""
+    rel = walk - track  # the walk relative to the shape's centre
+    d = G.circle_distance(rel, (0.0, 0.0), g[1]) if kind == "circle" else G.rect_distance(rel, (0.0, 0.0), *g[1:])
+    if np.min(d) < p["clearance"]:
+        return (f"the nominal walk at {p['walk_speed']:g} m/s comes within {max(float(np.min(d)), 0.0):.2f} m of an "
+                f"obstacle (at t = {t[int(np.argmin(d))]:.1f} s), less than the clearance {p['clearance']:g} m")
+    if moving and np.min(np.linalg.norm(track[:, None] - path[None], axis=-1)) > G.bound_radius((kind, g)):
+        return "an obstacle does not cross the straight path during the run"
+    return None
+
+
+def _meet(a: np.ndarray, ra: float, b: np.ndarray, rb: float) -> bool:
+    """Whether two obstacles' bounding circles (radii ra, rb about the tracks a, b [N, 2]) overlap at some time."""
+    return bool(np.min(np.linalg.norm(a - b, axis=1)) < ra + rb)
+
+
+def _draw_crossing(rng, p) -> Draft:
+    """One goal, and obstacles whose straight lines cross the straight path: obstacle i crosses the path at
+    fraction s_i of its length at time tc_i = (s_i L / walk_speed) +- (W_i + g_i), where the first term is
+    when the nominal walk (walk_speed from t = 0) passes there, W_i = (clearance + the obstacle's bounding
+    radius) / speed is how long the obstacle takes to pass a robot standing there, and g_i is drawn from
+    [gap_min, gap_max] s (before when that leaves tc_i >= 0.5 s and a coin says so, else after). Its centre
+    at t = 0 is the crossing point minus velocity x tc_i. Each obstacle is drawn again (up to 30 times)
+    until it passes :func:`_crosser_problem` and meets none of the ones before."""
+    d = _one_goal(rng, p)
+    d.sequence = True
+    a, b = np.zeros(2), np.asarray(d.goals[0], float)
+    L = float(np.linalg.norm(b - a))
+    th = math.atan2(b[1] - a[1], b[0] - a[0])
+    t, walk = _nominal_walk(a, b, p, _duration(p, L))
+    path = np.linspace(a, b, 200)
+    placed: list[tuple[np.ndarray, float]] = []  # (track, bounding radius)
+
+    def make() -> tuple:
+        s = _u(rng, p["cross_min"], p["cross_max"])
+        heading = math.remainder(th + float(rng.choice([-1.0, 1.0])) * math.pi / 2
+                                 + _u(rng, -p["cross_angle"], p["cross_angle"]), 2 * math.pi)
+        u = _u(rng, p["speed_min"], p["speed_max"])
+        v = u * np.array([math.cos(heading), math.sin(heading)])
+        if rng.uniform() < p["circle_fraction"]:
+            kind, size = "circle", _u(rng, p["radius_min"], p["radius_max"])
+            bound = size
+        else:
+            kind, size = "rect", (_u(rng, p["side_min"], p["side_max"]), _u(rng, p["side_min"], p["side_max"]))
+            bound = 0.5 * math.hypot(*size)
+        t_walk = s * L / p["walk_speed"]
+        offset = (p["clearance"] + bound) / u + _u(rng, p["gap_min"], p["gap_max"])
+        before = t_walk - offset >= 0.5 and rng.uniform() < 0.5
+        c0 = tuple(float(x) for x in a + s * (b - a) - v * (t_walk - offset if before else t_walk + offset))
+        g = (c0, size) if kind == "circle" else (c0, size, heading)
+        return kind, g, tuple(map(float, v)), c0 + t[:, None] * v, bound
+
+    def ok(c: tuple) -> bool:
+        kind, g, _, track, bound = c
+        return (_crosser_problem(kind, g, track, True, walk, t, path, p) is None
+                and not any(_meet(track, bound, other, r) for other, r in placed))
+
+    for _ in range(_n(rng, p["crossers_min"], p["crossers_max"])):
+        kind, g, v, track, bound = _place(rng, make, ok)
+        placed.append((track, bound))
+        if kind == "circle":
+            d.circles.append(g)
+            d.circle_velocity.append(v)
+        else:
+            d.rects.append(g)
+            d.rect_velocity.append(v)
+    return d
+
+
+def crossing_problems(sc: Any, p: Mapping[str, Any]) -> list[str]:
+    """Why a random_crossing scene (a Scenario with moving obstacles; frozen: none) is not feasible by
+    construction, [] if it is: over the MPC run (``mpc.duration_s``), at every ``CROSSING_DT``,
+
+    - the nominal walk (straight from the start at ``walk_speed``, then standing at the goal) keeps its
+      base centre ``clearance`` from every obstacle where it is then: a way through exists in time and
+      space (the robot passes each crossing point while the obstacle is elsewhere);
+    - every moving obstacle crosses the straight start-goal path during the run;
+    - no two obstacles overlap (their bounding circles), so no obstacle passes through another."""
+    if not sc.moving:
+        return []
+    a, b = np.asarray(sc.start_xy, float), np.asarray(sc.goal_points[0], float)
+    t, walk = _nominal_walk(a, b, p, float(sc.mpc["duration_s"]))
+    path = np.linspace(a, b, 200)
+    shapes = G.tagged(sc.circles, sc.rectangles)
+    motions = [*sc.motions[0], *sc.motions[1]]
+    tracks = [np.broadcast_to(np.asarray(g[0], float), (len(t), 2)) if m is None else m.position(g[0], t)
+              for (_, g), m in zip(shapes, motions, strict=True)]
+    for (kind, g), m, track in zip(shapes, motions, tracks, strict=True):
+        if (why := _crosser_problem(kind, g, track, m is not None, walk, t, path, p)) is not None:
+            return [why]
+    radii = [G.bound_radius(sh) for sh in shapes]
+    for i in range(len(shapes)):
+        for j in range(i + 1, len(shapes)):
+            if _meet(tracks[i], radii[i], tracks[j], radii[j]):
+                return ["two obstacles meet during the run"]
+    return []
+
+
 FAMILIES: dict[str, Family] = {
     "random_obstacles": Family("random_obstacles", "start, one goal 1.5-2.5 m away, 3-8 circles and rotated rectangles between them",
                                {**_common(_ONE_GOAL), **_OBSTACLES}, _draw_obstacles, True, False),
@@ -302,6 +464,8 @@ FAMILIES: dict[str, Family] = {
                            {**_common(_ONE_GOAL), **_HOLES}, _draw_holes, False, True),
     "random_mixed": Family("random_mixed", "a sequence of 2-4 goals with obstacles and holes along the way",
                            _mixed_params(), _draw_mixed, True, True),
+    "random_crossing": Family("random_crossing", "start, one goal 2-3 m away, 1-4 obstacles crossing the way at 0.2-0.8 m/s",
+                              {**_common({}), **_CROSSING}, _draw_crossing, True, False, crossing_problems),
 }
 
 
@@ -327,7 +491,8 @@ def resolve_params(name: str, given: Mapping[str, Any] | None = None) -> dict[st
     for k in fam.params:
         if k.endswith("_min") and k[:-4] + "_max" in out and out[k] > out[k[:-4] + "_max"]:
             raise UsageError(f"{name}: {k} ({out[k]:g}) must not exceed {k[:-4]}_max ({out[k[:-4] + '_max']:g})")
-    return {k: (int(v) if fam.params[k].integer else float(v)) for k, v in out.items()}
+    kind = lambda p: bool if p.boolean else int if p.integer else float  # noqa: E731
+    return {k: kind(fam.params[k])(v) for k, v in out.items()}
 
 
 def parse_family_sets(pairs: list[str] | None) -> dict[str, str]:
@@ -386,21 +551,30 @@ def _raw(name: str, seed: int, p: Mapping[str, Any], d: Draft) -> dict[str, Any]
     length = sum(float(np.linalg.norm(b - a)) for a, b in _path(d.start, d.goals))
     raw: dict[str, Any] = {
         "name": f"{name} {seed}",
-        "description": f"generated: family {name}, seed {seed}",
+        "description": f"generated: family {name}, seed {seed}" + (", obstacles frozen" if p.get("frozen") else ""),
         "horizon_s": float(p["horizon_s"]),
         "start": {"pose": "standing", "xy": _round(d.start), "yaw": _round(d.yaw)},
-        "goals": ({"end": _round(d.goals[0])} if len(d.goals) == 1 else {"sequence": _round(d.goals)})
+        "goals": ({"end": _round(d.goals[0])} if len(d.goals) == 1 and not d.sequence else {"sequence": _round(d.goals)})
         | {"reach_tolerance": float(p["reach_tolerance"])},
     }
+    moves = not p.get("frozen", False)  # frozen: the same obstacles without their motion, where they are at t = 0
+
+    def motion(velocities: list, i: int) -> dict:
+        return {"motion": {"velocity": _round(velocities[i])}} if moves and i < len(velocities) else {}
+
     if d.circles or d.rects:
         raw["obstacles"] = {k: v for k, v in (
-            ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.circles]),
-            ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.rects])) if v}
+            ("circles", [{"center": _round(c), "radius": _round(r)} | motion(d.circle_velocity, i)
+                         for i, (c, r) in enumerate(d.circles)]),
+            ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} | motion(d.rect_velocity, i)
+                            for i, (c, s, y) in enumerate(d.rects)])) if v}
     if d.hole_circles or d.hole_rects:
         raw["step_obstacles"] = {k: v for k, v in (
             ("circles", [{"center": _round(c), "radius": _round(r)} for c, r in d.hole_circles]),
             ("rectangles", [{"center": _round(c), "size": _round(s), "yaw": _round(y)} for c, s, y in d.hole_rects])) if v}
-    raw["mpc"] = {"duration_s": float(round(5.0 + p["seconds_per_m"] * length))}
+    raw["mpc"] = {"duration_s": _duration(p, length)}
+    if "replan_steps" in p:
+        raw["mpc"]["replan_steps"] = int(p["replan_steps"])
     caps = capacities(p)
     if caps:
         raw["algorithm"] = {"capacity": caps}
@@ -457,7 +631,10 @@ def generate(name: str, seed: int, params: Mapping[str, Any] | None = None, *, m
             last = ["an obstacle or hole found no place clear of the start, the goals and the other holes"]
             continue
         raw = _raw(name, seed, p, draft)
-        last = check(parse_scenario(raw, f"{name} seed {seed}"), p, obstacles=fam.obstacles, holes=fam.holes)
+        sc = parse_scenario(raw, f"{name} seed {seed}")
+        last = check(sc, p, obstacles=fam.obstacles, holes=fam.holes)
+        if not last and fam.check is not None:  # frozen scenes pass the moving scene's rules too (same seeds)
+            last = fam.check(sc if not p.get("frozen") else parse_scenario(_raw(name, seed, {**p, "frozen": False}, draft)), p)
         if not last:
             return with_planner_sections(raw, mode)
     raise UsageError(f"{name} seed {seed}: no feasible scene in {MAX_DRAWS} draws with these parameters "

@@ -52,6 +52,25 @@ def in_step_obstacle(scene: SceneSpec, feet_pos: np.ndarray) -> np.ndarray:
     return hit
 
 
+def base_obstacle_distance(scene: SceneSpec, base_pos: np.ndarray, time: np.ndarray) -> np.ndarray:
+    """Per step [T], the distance (m, negative inside) of the base centre to the nearest obstacle, each
+    where it is at that step's time (moving obstacles: their motion); inf without obstacles. The robot's
+    body reaches about 0.35 m ahead of the base centre and 0.16 m to the side (the contacts in the
+    ``collisions`` metric are the physical test; this says how close a run came)."""
+    from stages.execute.scene import Circle, centre_at
+    from stages.geometry import circle_distance, rect_distance
+
+    xy = np.asarray(base_pos, float)[:, :2]
+    out = np.full(len(xy), np.inf)
+    for ob in scene.obstacles:
+        c = centre_at(ob, np.asarray(time, float))  # [T, 2]
+        rel = xy - c  # the shape at the origin, the base relative to it
+        d = (circle_distance(rel, (0.0, 0.0), ob.radius) if isinstance(ob, Circle)
+             else rect_distance(rel, (0.0, 0.0), (ob.size_x, ob.size_y), ob.yaw))
+        out = np.minimum(out, d)
+    return out
+
+
 def touching(feet_pos: np.ndarray) -> np.ndarray:
     """Whether each foot touches the (flat, z = 0) floor: its sphere centre is lower than the foot radius,
     i.e. MuJoCo has a foot-floor contact (the menagerie feet carry no contact margin). feet_pos [T,4,3]

@@ -74,10 +74,19 @@ class MpcSettings:
     predict_start: bool = False  # plan from the state predicted at the switch (latency compensation; the
                                  # execute config's default is on)
 
+    def __post_init__(self) -> None:
+        # a fixed delay shorter than the replan period: every plan is applied before the next optimisation
+        # starts, so the predicted start, the match-old-reference window and the replan slots agree
+        # (stages.execute.stage.check_config says so in one line for the user's settings)
+        if self.delay_mode == "fixed" and not 0 <= self.delay < self.replan_steps:
+            raise ValueError(f"a fixed delay ({self.delay}) must be in [0, replan_steps ({self.replan_steps}))")
+
 
 class PlanRequest(NamedTuple):
     """What one MPC optimisation gets. ``previous``/``elapsed``: the plan being executed and the
-    control steps since the state it started from (for warm starts); None/0 for the first plan."""
+    control steps since the state it started from (for warm starts); None/0 for the first plan.
+    ``start_step``: the control step the plan's start state belongs to (``step``, or with predict_start
+    the step it is predicted for): moving obstacles are where they are at that step's time."""
 
     start: StartState
     goal: Any  # (x, y) or None
@@ -86,6 +95,7 @@ class PlanRequest(NamedTuple):
     step: int
     previous: Any
     elapsed: int
+    start_step: int = 0
 
 
 @dataclasses.dataclass
@@ -234,7 +244,8 @@ def start_optimisation(state: MpcState, sim: Any, driver: Any, settings: MpcSett
             mask = delay_mask(settings.horizon_steps, state.last_delay)
     goals = sim.scene.goals
     goal = tuple(goals[sim.goal_index]) if goals else None
-    req = PlanRequest(start_now, goal, old, mask, state.step, state.current, state.step + offset - state.current_start)
+    req = PlanRequest(start_now, goal, old, mask, state.step, state.current, state.step + offset - state.current_start,
+                      state.step + offset)
     state.pending = Pending(req, state.step, sim.goal_index, offset=offset)
     driver.start(state.pending, state)
 
@@ -287,7 +298,11 @@ def mpc_step(state: MpcState, sim: Any, driver: Any, settings: MpcSettings) -> N
 
 class SimulatedDelay:
     """The optimisation runs to completion when it starts; its plan is applied ``delay`` control steps
-    later (``auto``: the measured planning time rounded up to control steps), at most replan_steps - 1."""
+    later (``fixed``: the configured delay, which the execute config keeps below replan_steps; ``auto``:
+    the measured planning time rounded up to control steps). An ``auto`` plan that takes longer than
+    the replan period is applied when it is done, and the next optimisation starts then: the slots that
+    passed are counted as missed, as with ``--realtime`` (before, the delay was capped at
+    replan_steps - 1, which at 0.2 s replans hid most of a 0.7 s CPU replan)."""
 
     def __init__(self, planner: Any, settings: MpcSettings):
         self.planner = planner
@@ -300,7 +315,6 @@ class SimulatedDelay:
         result, seconds, warm = self.planner.plan(pending.request)
         s = self.settings
         d = int(math.ceil(seconds / CONTROL_DT)) if s.delay_mode == "auto" else int(s.delay)
-        d = min(d, s.replan_steps - 1)
         pending.handle = (result, seconds, warm)
         pending.ready_step = pending.started + d
 

@@ -51,8 +51,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from stages.plan.planner import Planner, WarmStart, build_task, iteration_capacity
+from stages.plan.planner import Planner, WarmStart, build_task, iteration_capacity, moving_obstacles
 from stages.plan.stage import horizon_steps, planner_spec
+from stages.robot.constants import CONTROL_DT
 from stages.robot.representation import CONTACT
 from stages.vae.api import StartState
 
@@ -115,22 +116,30 @@ class MpcPlanner:
             self._latents = model.num_latents(T)
             self._encode = jax.jit(self._warm_mean)
         self._tasks: dict[Any, Any] = {}
+        motions = [m for ms in getattr(scenario, "motions", ()) for m in ms if m is not None]
+        self._moving = bool(motions)
+        # waypoint motions change their linearisation from replan to replan (constant velocities do not)
+        self._waypoints = any(m.waypoints for m in motions)
 
     # -- tasks ----------------------------------------------------------------------------------
 
-    def task(self, goal: Any, old_ref: Any = None, old_mask: Any = None) -> Any:
+    def task(self, goal: Any, old_ref: Any = None, old_mask: Any = None, t0: float = 0.0) -> Any:
         """The runtime task for a goal (geodesic field and obstacle arrays computed once per goal), with
-        this replan's old reference."""
+        this replan's old reference and start time ``t0`` (s; moving obstacles are where they are then:
+        a waypoint motion is linearised at t0 for every replan, :func:`stages.plan.planner.moving_obstacles`)."""
         key = None if goal is None else (float(goal[0]), float(goal[1]))
         if key not in self._tasks:
             sc = self.scenario if goal is None else self.scenario.with_goals(end=goal, mid=None, end_yaw=None)
             self._tasks[key] = build_task(sc, self.cfg, self.horizon_steps)
         base = self._tasks[key]
-        if old_ref is None:
-            return base
         f = np.float32
-        return base.replace(old_ref=type(base.old_ref)(*(np.asarray(a, f) for a in old_ref)),
-                            old_ref_mask=np.asarray(old_mask, f))
+        changes: dict[str, Any] = {"t0": f(t0)} if self._moving else {}  # static scenes: t0 changes nothing
+        if self._waypoints:
+            changes["obstacles"] = moving_obstacles(self.scenario, t0, base.obstacles.capacity)
+        if old_ref is not None:
+            changes |= {"old_ref": type(base.old_ref)(*(np.asarray(a, f) for a in old_ref)),
+                        "old_ref_mask": np.asarray(old_mask, f)}
+        return base.replace(**changes) if changes else base
 
     # -- warm start -----------------------------------------------------------------------------
 
@@ -173,7 +182,7 @@ class MpcPlanner:
     def plan(self, request: Any) -> tuple[Any, float, bool]:
         self.key, key = jax.random.split(self.key)
         t0 = time.perf_counter()
-        task = self.task(request.goal, request.old_ref, request.old_mask)
+        task = self.task(request.goal, request.old_ref, request.old_mask, t0=request.start_step * CONTROL_DT)
         if self._clip is not None:
             request = request._replace(start=clip_context(request.start, *self._clip))
         warm = self.warm_init(request)

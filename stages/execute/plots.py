@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from stages.artifact import atomic_path
-from stages.execute.scene import Circle, Rect, SceneSpec
+from stages.execute.scene import Circle, Rect, SceneSpec, at_time, centre_at
+from stages.robot.constants import CONTROL_DT
 
 
 def _draw_shape(ax, shape: Circle | Rect, **kw) -> None:
@@ -20,6 +21,40 @@ def _draw_shape(ax, shape: Circle | Rect, **kw) -> None:
         c, s = np.cos(shape.yaw), np.sin(shape.yaw)
         corner = np.array([shape.x, shape.y]) - np.array([[c, -s], [s, c]]) @ np.array([shape.size_x, shape.size_y]) / 2
         ax.add_patch(Rectangle(corner, shape.size_x, shape.size_y, angle=np.degrees(shape.yaw), **kw))
+
+
+#: snapshots of a moving obstacle in the top view (besides the one at the closest approach)
+MOVING_SNAPSHOTS = 6
+
+
+#: m around the base path and the goals within which a moving obstacle's path is drawn
+MOVING_MARGIN = 1.5
+
+
+def _draw_moving(ax, scene: SceneSpec, executed_xy: np.ndarray, t: np.ndarray) -> None:
+    from stages.execute.metrics import base_obstacle_distance
+
+    pts = np.concatenate([executed_xy, np.asarray(scene.goals, float).reshape(-1, 2)])
+    lo, hi = pts.min(0) - MOVING_MARGIN, pts.max(0) + MOVING_MARGIN
+    for n, i in enumerate(scene.moving):
+        ob = scene.obstacles[i]
+        track = centre_at(ob, t)
+        near = np.nonzero(np.all((track >= lo) & (track <= hi), axis=1))[0]  # while it is in the picture
+        if len(near):
+            seg = track[near[0]:near[-1] + 1]
+            ax.plot(seg[:, 0], seg[:, 1], ":", color="#b5533c", lw=1.0, label="moving obstacle path" if n == 0 else None)
+        times = np.linspace(t[near[0]], t[near[-1]], MOVING_SNAPSHOTS) if len(near) else []
+        for k, tk in enumerate(times):
+            shape = at_time(ob, tk)
+            _draw_shape(ax, shape, color="#b5533c", alpha=0.12 + 0.28 * k / max(MOVING_SNAPSHOTS - 1, 1), lw=0)
+            ax.annotate(f"{tk:.0f}s", (shape.x, shape.y), fontsize=6, ha="center", va="center", color="0.25")
+        d = base_obstacle_distance(SceneSpec(obstacles=(ob,)), executed_xy, t)
+        k = int(np.argmin(d))
+        _draw_shape(ax, at_time(ob, t[k]), facecolor="#b5533c", edgecolor="k", alpha=0.85, lw=0.8)
+        ax.plot(*executed_xy[k], "x", color="k", ms=7,
+                label="base at the closest approach" if n == 0 else None)
+        ax.annotate(f"t {t[k]:.1f}s, {d[k]:.2f} m", (executed_xy[k, 0], executed_xy[k, 1]), textcoords="offset points",
+                    xytext=(6, -10), fontsize=7)
 
 
 def _save(fig, out: str | Path, force: bool) -> Path:
@@ -40,19 +75,26 @@ def top_view(
     *,
     replan_steps: np.ndarray | None = None,
     feet_contacts_xy: np.ndarray | None = None,
+    time_s: np.ndarray | None = None,
     title: str = "",
     force: bool = False,
 ) -> Path:
     """executed_xy/reference_xy: [T, 2] base paths; replan_steps: step indices of replans;
-    feet_contacts_xy: [N, 2] executed foot positions while in contact (drawn as dots)."""
+    feet_contacts_xy: [N, 2] executed foot positions while in contact (drawn as dots); time_s: [T] the
+    steps' times (default 0.02 s apart). A moving obstacle is drawn where it was at a few times (faded,
+    labelled with the time), its centre's path dotted, and solid where it came closest to the base, with
+    the base's position at that time marked."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 6))
-    for ob in scene.obstacles:
+    for ob in scene.static_obstacles:
         _draw_shape(ax, ob, color="#b5533c", alpha=0.8)
+    if scene.moving:
+        t = np.arange(len(executed_xy)) * CONTROL_DT if time_s is None else np.asarray(time_s, float)
+        _draw_moving(ax, scene, np.asarray(executed_xy, float), t)
     for ob in scene.step_obstacles:
         _draw_shape(ax, ob, color="#d62728", alpha=0.35, hatch="//")
     for i, (gx, gy) in enumerate(scene.goals):

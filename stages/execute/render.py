@@ -1,7 +1,7 @@
 """Offscreen MP4 rendering of a rollout (MUJOCO_GL=egl by default; osmesa also works where installed).
 
 The camera follows the base; the scenario's obstacles, step obstacles and goals are part of the model
-(:mod:`stages.execute.scene`), and the plan being tracked at each frame is drawn as a chain of small
+(:mod:`stages.execute.scene`; moving obstacles are placed where they are at each frame's time), and the plan being tracked at each frame is drawn as a chain of small
 spheres (base path) plus dots where the plan has feet in contact.
 """
 
@@ -56,11 +56,15 @@ def render_video(
     height: int = 360,
     force: bool = False,
     progress=None,
+    scene=None,
+    time_s: np.ndarray | None = None,
 ) -> Path:
     """Render qpos [T, nq] (at ``fps``) every ``every``-th frame to an MP4.
 
     plans[t]: [H, 3] planned base positions active at step t (or None); plan_feet[t]: [H, 4, 3] planned
-    feet positions with contact in [..., 2] replaced by NaN where not in contact (or None).
+    feet positions with contact in [..., 2] replaced by NaN where not in contact (or None). ``scene``: the
+    SceneSpec the model was built from (:func:`stages.execute.scene.build_model`): its moving obstacles are
+    drawn where they are at each frame's time (``time_s`` [T], default 1 / fps apart).
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mediapy
@@ -79,12 +83,20 @@ def render_video(
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance, cam.elevation, cam.azimuth = 2.2, -30.0, 135.0
+    moving = scene is not None and bool(scene.moving)
+    if moving:
+        from stages.execute.scene import mocap_ids, place_obstacles
+
+        ids = mocap_ids(model, scene)
+        times = np.arange(len(qpos)) / fps if time_s is None else np.asarray(time_s, float)
     frames = []
     idx = range(0, len(qpos), max(1, every))
     task = progress.task("render", total=len(idx)) if progress else None
     try:
         for t in idx:
             data.qpos[:] = qpos[t]
+            if moving:
+                place_obstacles(data, scene, ids, float(times[t]))
             mujoco.mj_forward(model, data)
             cam.lookat[:] = [qpos[t, 0], qpos[t, 1], 0.2]
             renderer.update_scene(data, camera=cam)

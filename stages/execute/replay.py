@@ -7,7 +7,7 @@ The page needs no network: three.js (a tree-shaken build of the classes the view
   geoms), simplified by vertex clustering (``MESH_CELL_M``) and stored once per mesh;
 - per robot body its visual geoms (mesh, pose in the body frame, colour), and per control step every body's
   world pose from MuJoCo forward kinematics (``mj_kinematics``) of the rollout's qpos;
-- the scene (obstacles, holes, goals), the executed base path, the goal being walked to, and every plan
+- the scene (obstacles, holes, goals; a moving obstacle's centre at every frame), the executed base path, the goal being walked to, and every plan
   (base path, feet, contacts) with the step it became active: the page draws the plan being followed at
   each step and the other replans.
 
@@ -27,7 +27,7 @@ import numpy as np
 
 from stages.artifact import atomic_path
 from stages.errors import ArtifactError
-from stages.execute.scene import GOAL_RGBA, OBSTACLE_HEIGHT, OBSTACLE_RGBA, STEP_RGBA, SceneSpec
+from stages.execute.scene import GOAL_RGBA, OBSTACLE_HEIGHT, OBSTACLE_RGBA, STEP_RGBA, SceneSpec, obstacle_tracks
 from stages.robot.constants import CONTROL_DT
 
 ASSETS = Path(__file__).with_name("viewer_assets")
@@ -133,13 +133,19 @@ def body_poses(model, qpos: np.ndarray, body_ids: list[int]) -> tuple[np.ndarray
 def _shape(ob) -> dict[str, Any]:
     import dataclasses
 
-    return {"type": type(ob).__name__} | {k: float(v) for k, v in dataclasses.asdict(ob).items()}
+    return {"type": type(ob).__name__} | {f.name: float(getattr(ob, f.name)) for f in dataclasses.fields(ob)
+                                          if f.name != "motion"}
 
 
-def scene_data(scene: SceneSpec) -> dict[str, Any]:
-    return {"obstacles": [_shape(o) for o in scene.obstacles], "holes": [_shape(o) for o in scene.step_obstacles],
-            "goals": [[float(x), float(y)] for x, y in scene.goals], "obstacle_height": OBSTACLE_HEIGHT,
-            "colors": {"obstacle": list(OBSTACLE_RGBA), "hole": list(STEP_RGBA), "goal": list(GOAL_RGBA)}}
+def scene_data(scene: SceneSpec, time: np.ndarray | None = None) -> dict[str, Any]:
+    """The scene for the page; with the frames' ``time`` [N], the moving obstacles' centres at every frame
+    (``moving``: {index: obstacle indices, xy: [N, M, 2]}; the page moves them per frame)."""
+    out = {"obstacles": [_shape(o) for o in scene.obstacles], "holes": [_shape(o) for o in scene.step_obstacles],
+           "goals": [[float(x), float(y)] for x, y in scene.goals], "obstacle_height": OBSTACLE_HEIGHT,
+           "colors": {"obstacle": list(OBSTACLE_RGBA), "hole": list(STEP_RGBA), "goal": list(GOAL_RGBA)}}
+    if scene.moving and time is not None:
+        out["moving"] = {"index": scene.moving, "xy": quantise(obstacle_tracks(scene, time))}
+    return out
 
 
 def replay_data(rollout: dict[str, Any], model, *, title: str = "") -> dict[str, Any]:
@@ -175,7 +181,7 @@ def replay_data(rollout: dict[str, Any], model, *, title: str = "") -> dict[str,
         "plan_index": packed(np.clip(errors["plan_index"], 0, max(r - 1, 0)), "i32"),
         "collisions": packed(np.asarray(errors["collisions"]) > 0, "u8"),
         "plans": plans,
-        "scene": scene_data(rollout["scene"]),
+        "scene": scene_data(rollout["scene"], np.asarray(robot["time"], float)),
     }
 
 

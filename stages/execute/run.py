@@ -19,7 +19,15 @@ from typing import Any
 import numpy as np
 
 from stages.execute import footholds, metrics
-from stages.execute.scene import Circle, Rect, SceneSpec, build_model, robot_obstacle_contacts
+from stages.execute.scene import (
+    Circle,
+    Rect,
+    SceneSpec,
+    build_model,
+    mocap_ids,
+    place_obstacles,
+    robot_obstacle_contacts,
+)
 from stages.policy.reference import feet_ik, feet_to_base, from_abs
 from stages.policy.runner import Runner
 from stages.robot import constants
@@ -35,15 +43,17 @@ from stages.vae.api import StartState
 def scene_from_scenario(sc: Any) -> SceneSpec:
     """The plan stage's Scenario -> the simulation scene (obstacles, step obstacles, goals)."""
 
-    def shapes(circles, rects):
-        out: list[Circle | Rect] = [Circle(float(c[0][0]), float(c[0][1]), float(c[1])) for c in circles]
-        out += [Rect(float(r[0][0]), float(r[0][1]), float(r[1][0]), float(r[1][1]), float(r[2])) for r in rects]
+    def shapes(circles, rects, motions=((), ())):
+        cm, rm = (tuple(m) + (None,) * (n - len(m)) for m, n in zip(motions, (len(circles), len(rects)), strict=True))
+        out: list[Circle | Rect] = [Circle(float(c[0][0]), float(c[0][1]), float(c[1]), m) for c, m in zip(circles, cm, strict=True)]
+        out += [Rect(float(r[0][0]), float(r[0][1]), float(r[1][0]), float(r[1][1]), float(r[2]), m)
+                for r, m in zip(rects, rm, strict=True)]
         return tuple(out)
 
     goals = list(sc.goal_sequence)
     if not goals:
         goals = [g for g in (sc.goal_mid, sc.goal_end) if g is not None]
-    return SceneSpec(obstacles=shapes(sc.circles, sc.rectangles),
+    return SceneSpec(obstacles=shapes(sc.circles, sc.rectangles, getattr(sc, "motions", ((), ()))),
                      step_obstacles=shapes(sc.step_circles, sc.step_rectangles),
                      goals=tuple((float(g[0]), float(g[1])) for g in goals))
 
@@ -209,6 +219,8 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "fell": metrics.fell(log["base_pos"], log["base_quat"]) if len(log["time"]) else False,
         "collisions": metrics.contact_events(log["collisions"]),
         "collision_steps": int(np.sum(np.asarray(log["collisions"]) > 0)),
+        # how close the base centre came to an obstacle (moving ones where they were at each step); None without
+        "min_base_obstacle_distance_m": _min_distance(scene, log),
         # feet touching the floor inside a hole (the success criterion); "near": the policy's contact label
         # (the foot within 1 cm of the floor), the definition before 2026-12-17 late
         "step_obstacle_contacts": metrics.step_obstacle_contacts(scene, log["feet_pos"], metrics.touching(log["feet_pos"])),
@@ -230,6 +242,12 @@ def compute_metrics(log: dict[str, np.ndarray], replans: list[Replan], scene: Sc
         "wall_seconds": float(wall_s),
         "realtime_factor": duration / wall_s if wall_s > 0 else None,
     }
+
+
+def _min_distance(scene: SceneSpec, log: dict[str, np.ndarray]) -> float | None:
+    if not scene.obstacles or not len(log["time"]):
+        return None
+    return float(np.min(metrics.base_obstacle_distance(scene, log["base_pos"], log["time"])))
 
 
 def replan_jump(errors: np.ndarray, replans: list[Replan], window: int = 10) -> float | None:
@@ -268,6 +286,9 @@ class Sim:
         self.model, self.obstacle_ids = build_model(scene)
         self.runner = Runner(policy, mj_model=self.model, pushes=bool(cfg["pushes"]), seed=int(cfg["seed"]),
                              xy_err_gain=float(cfg["tracking"]["xy_err_gain"]))
+        if scene.moving:  # moving obstacles follow the simulated time, before every physics step
+            ids = mocap_ids(self.model, scene)
+            self.runner.before_substep = lambda data: place_obstacles(data, scene, ids, float(data.time))
         self.log = Log()
         self.goal_index = 0
         self.goals_reached = 0
@@ -294,7 +315,7 @@ class Sim:
         if fh and self.scene.step_obstacles:  # footholds.adapt itself does nothing at clearance 0
             # reference step k is plan step k - 1: stances beginning at plan steps <= active_from stay
             feet, stats = footholds.adapt(np.asarray(plan_abs.feet_pos), np.asarray(plan_abs.contact),
-                                          self.scene.step_obstacles, self.scene.obstacles,
+                                          self.scene.step_obstacles, self.scene.static_obstacles,
                                           clearance=float(fh["clearance"]), max_shift=float(fh["max_shift"]),
                                           fixed_until=int(active_from) + 1)
             self.foothold_moves += stats["moved"]

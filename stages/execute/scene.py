@@ -2,7 +2,10 @@
 obstacles and goals, built with ``mujoco.MjSpec`` (no XML editing).
 
 - Obstacles (circles -> cylinders, rectangles -> boxes, 0.4 m tall) are physical: the robot collides with
-  them, and every robot-obstacle contact counts as a collision in the metrics.
+  them, and every robot-obstacle contact counts as a collision in the metrics. A moving obstacle (a shape
+  with a ``motion``, :mod:`stages.motion`) is the geom of a mocap body, which the simulation moves to where
+  the motion is at the simulated time before every physics step (:func:`place_obstacles`); it is as
+  physical as a static one, and pushes the robot when it walks into it.
 - Step obstacles ("holes": don't step here) are thin red patches drawn on the floor that nothing collides
   with; a foot in contact inside one counts as a step-obstacle contact (checked geometrically).
 - Goals are green discs (visual only).
@@ -10,7 +13,7 @@ obstacles and goals, built with ``mujoco.MjSpec`` (no XML editing).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -23,20 +26,25 @@ GOAL_RGBA = (0.1, 0.8, 0.2, 0.6)
 
 @dataclass(frozen=True)
 class Circle:
+    """``x``, ``y``: the centre (at t = 0 for a moving one); ``motion``: a stages.motion.Motion or None."""
+
     x: float
     y: float
     radius: float
+    motion: Any = None
 
 
 @dataclass(frozen=True)
 class Rect:
-    """Axis lengths ``size_x``, ``size_y`` (full side lengths, m) and yaw (rad) about the centre."""
+    """Axis lengths ``size_x``, ``size_y`` (full side lengths, m) and yaw (rad) about the centre (at t = 0
+    for a moving one, ``motion``: a stages.motion.Motion or None)."""
 
     x: float
     y: float
     size_x: float
     size_y: float
     yaw: float = 0.0
+    motion: Any = None
 
 
 @dataclass(frozen=True)
@@ -45,6 +53,36 @@ class SceneSpec:
     step_obstacles: tuple[Circle | Rect, ...] = ()
     goals: tuple[tuple[float, float], ...] = ()
     extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def moving(self) -> list[int]:
+        """Indices of the obstacles that move."""
+        return [i for i, ob in enumerate(self.obstacles) if ob.motion is not None]
+
+    @property
+    def static_obstacles(self) -> tuple[Circle | Rect, ...]:
+        return tuple(ob for ob in self.obstacles if ob.motion is None)
+
+
+def centre_at(shape: Circle | Rect, t: Any) -> np.ndarray:
+    """Where the shape's centre is at time(s) t [...] -> [..., 2]."""
+    from stages.motion import position
+
+    return position(shape.motion, (shape.x, shape.y), t)
+
+
+def at_time(shape: Circle | Rect, t: float) -> Circle | Rect:
+    """The shape where it is at time ``t`` (static: itself), without its motion."""
+    if shape.motion is None:
+        return shape
+    x, y = centre_at(shape, float(t))
+    return replace(shape, x=float(x), y=float(y), motion=None)
+
+
+def obstacle_tracks(scene: SceneSpec, times: Any) -> np.ndarray:
+    """Centres [N, M, 2] of the M moving obstacles (:attr:`SceneSpec.moving` order) at times [N] (s)."""
+    t = np.asarray(times, float)
+    return np.stack([centre_at(scene.obstacles[i], t) for i in scene.moving], 1) if scene.moving else np.zeros((len(t), 0, 2))
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -60,14 +98,19 @@ def build_model(scene: SceneSpec, entry: str = "scene"):
     spec = load_mj_spec(entry)
     world = spec.worldbody
     for i, ob in enumerate(scene.obstacles):
+        pos, quat = [ob.x, ob.y, OBSTACLE_HEIGHT / 2], _yaw_quat(ob.yaw) if isinstance(ob, Rect) else [1.0, 0, 0, 0]
+        parent = world
+        if ob.motion is not None:  # a mocap body at its t = 0 pose; the geom sits at the body's origin
+            x0, y0 = centre_at(ob, 0.0)
+            parent = world.add_body(name=f"obstacle_{i}_body", mocap=True, pos=[x0, y0, OBSTACLE_HEIGHT / 2], quat=quat)
+            pos, quat = [0.0, 0.0, 0.0], [1.0, 0, 0, 0]
         if isinstance(ob, Circle):
-            world.add_geom(name=f"obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                           size=[ob.radius, OBSTACLE_HEIGHT / 2, 0], pos=[ob.x, ob.y, OBSTACLE_HEIGHT / 2],
-                           rgba=list(OBSTACLE_RGBA))
+            parent.add_geom(name=f"obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                            size=[ob.radius, OBSTACLE_HEIGHT / 2, 0], pos=pos, quat=quat, rgba=list(OBSTACLE_RGBA))
         else:
-            world.add_geom(name=f"obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                           size=[ob.size_x / 2, ob.size_y / 2, OBSTACLE_HEIGHT / 2],
-                           pos=[ob.x, ob.y, OBSTACLE_HEIGHT / 2], quat=_yaw_quat(ob.yaw), rgba=list(OBSTACLE_RGBA))
+            parent.add_geom(name=f"obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                            size=[ob.size_x / 2, ob.size_y / 2, OBSTACLE_HEIGHT / 2], pos=pos, quat=quat,
+                            rgba=list(OBSTACLE_RGBA))
     for i, ob in enumerate(scene.step_obstacles):
         common = dict(contype=0, conaffinity=0, group=1, rgba=list(STEP_RGBA))
         if isinstance(ob, Circle):
@@ -83,6 +126,18 @@ def build_model(scene: SceneSpec, entry: str = "scene"):
     model = spec.compile()
     obstacle_ids = np.array([model.geom(f"obstacle_{i}").id for i in range(len(scene.obstacles))], dtype=int)
     return model, obstacle_ids
+
+
+def mocap_ids(model, scene: SceneSpec) -> np.ndarray:
+    """The mocap index of each moving obstacle (:attr:`SceneSpec.moving` order) in a model of
+    :func:`build_model`."""
+    return np.array([int(model.body(f"obstacle_{i}_body").mocapid[0]) for i in scene.moving], dtype=int)
+
+
+def place_obstacles(data, scene: SceneSpec, ids: np.ndarray, t: float) -> None:
+    """Move the mocap bodies of the moving obstacles (``ids``: :func:`mocap_ids`) to where they are at time t."""
+    for k, i in enumerate(scene.moving):
+        data.mocap_pos[ids[k], :2] = centre_at(scene.obstacles[i], t)
 
 
 def inside(shape: Circle | Rect, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:

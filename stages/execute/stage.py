@@ -184,6 +184,9 @@ def check_config(cfg: dict[str, Any]) -> None:
             f"mpc.blend_steps must be an integer in [0, mpc.replan_steps], got {m['blend_steps']!r}")
     require(isinstance(m["predict_start"], bool), f"mpc.predict_start must be true or false, got {m['predict_start']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
+    require(cfg["mode"] != "mpc" or m["delay_mode"] != "fixed" or m["delay"] < m["replan_steps"],
+            f"mpc.delay (--delay {m['delay']}) must be shorter than mpc.replan_steps ({m['replan_steps']}): a plan is "
+            f"applied before the next replan starts; pass --delay {m['replan_steps'] - 1} or less, or --delay auto")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
     require(m["replan_steps"] < steps, f"mpc.replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
     require(m["delay_mode"] != "fixed" or m["delay"] + m["replan_steps"] < steps,

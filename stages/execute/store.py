@@ -14,6 +14,7 @@ from stages import artifact, rollout
 from stages.execute import metrics as M
 from stages.execute.run import ExecuteOutput
 from stages.execute.scene import Circle, Rect, SceneSpec
+from stages.motion import Motion
 
 
 def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manifest, scenario_raw: dict, *,
@@ -54,14 +55,20 @@ def write_rollout(path: str | Path, out: ExecuteOutput, manifest: artifact.Manif
 
 
 def _shapes_json(shapes) -> str:
-    """Circle / Rect tuple -> JSON [{type, fields...}] (the /scene obstacle attrs)."""
-    return json.dumps([dataclasses.asdict(o) | {"type": type(o).__name__} for o in shapes])
+    """Circle / Rect tuple -> JSON [{type, fields..., motion (a moving obstacle's, schema form)}] (the
+    /scene obstacle attrs)."""
+    def one(o) -> dict:
+        d = {f.name: getattr(o, f.name) for f in dataclasses.fields(o) if f.name != "motion"}
+        return d | {"type": type(o).__name__} | ({"motion": o.motion.raw()} if o.motion is not None else {})
+
+    return json.dumps([one(o) for o in shapes])
 
 
 def _shapes(shapes: list[dict]) -> tuple:
     """The inverse of :func:`_shapes_json` (its decoded JSON list)."""
     kinds = {"Circle": Circle, "Rect": Rect}
-    return tuple(kinds[d["type"]](**{k: v for k, v in d.items() if k != "type"}) for d in shapes)
+    return tuple(kinds[d["type"]](**{k: v for k, v in d.items() if k not in ("type", "motion")},
+                                  motion=Motion.from_raw(d["motion"]) if "motion" in d else None) for d in shapes)
 
 
 def read_rollout(path: str | Path) -> dict[str, Any]:

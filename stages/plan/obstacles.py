@@ -4,6 +4,11 @@ and exact inside tests (for violation counts). Pure JAX (works on numpy input to
 An :class:`Obstacles` set holds circles (centre [C, 2] m, radius [C] m) and rectangles (centre [R, 2]
 m, size [R, 2] m along the rectangle's own x/y axes, yaw [R] rad), each with a mask (1 real, 0 padding).
 Padding entries sit far away with unit size, so they are finite and contribute exactly 0.
+
+Moving obstacles: each shape also has a velocity (m/s, [C, 2] / [R, 2]; 0 for static shapes and padding),
+and its centre at time t is centre + velocity * t (:func:`at_times`: the set at the times of a plan's
+steps, centres [T, 1, C, 2] that broadcast against points [T, P, 2] in every function below). A static
+set is the same at every time, so scenes with and without motion share one compiled planner.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ class Obstacles:
     rect_size: Any  # [R, 2]
     rect_yaw: Any  # [R]
     rect_mask: Any  # [R]
+    circle_velocity: Any  # [C, 2] m/s
+    rect_velocity: Any  # [R, 2] m/s
 
     @property
     def capacity(self) -> tuple[int, int]:
@@ -45,8 +52,11 @@ def capacity_for(n: int, minimum: int = 0) -> int:
 
 def make_obstacles(circles: Sequence[tuple[Sequence[float], float]] = (),
                    rects: Sequence[tuple[Sequence[float], Sequence[float], float]] = (),
-                   capacity: tuple[int, int] | None = None) -> Obstacles:
-    """circles: [(centre xy, radius)], rects: [(centre xy, size xy, yaw)] -> padded float32 arrays."""
+                   capacity: tuple[int, int] | None = None, *, circle_velocity: Sequence | None = None,
+                   rect_velocity: Sequence | None = None) -> Obstacles:
+    """circles: [(centre xy, radius)], rects: [(centre xy, size xy, yaw)] -> padded float32 arrays.
+    ``circle_velocity`` / ``rect_velocity``: (vx, vy) m/s per shape (default 0: static); the centres are
+    those at t = 0."""
     C, R = capacity if capacity is not None else (capacity_for(len(circles)), capacity_for(len(rects)))
     if len(circles) > C or len(rects) > R:
         raise ValueError(f"{len(circles)} circles / {len(rects)} rectangles exceed the capacity {C} / {R}")
@@ -61,7 +71,19 @@ def make_obstacles(circles: Sequence[tuple[Sequence[float], float]] = (),
     rm = np.zeros(R, np.float32)
     for i, (c, s, y) in enumerate(rects):
         rc[i], rs[i], ry[i], rm[i] = c, s, y, 1.0
-    return Obstacles(cc, cr, cm, rc, rs, ry, rm)
+    cv, rv = np.zeros((C, 2), np.float32), np.zeros((R, 2), np.float32)
+    for v, given in ((cv, circle_velocity), (rv, rect_velocity)):
+        if given is not None and len(given):
+            v[:len(given)] = np.asarray(given, np.float32).reshape(-1, 2)
+    return Obstacles(cc, cr, cm, rc, rs, ry, rm, cv, rv)
+
+
+def at_times(obs: Obstacles, t: Any) -> Obstacles:
+    """The set at times t [T] (s): centres [T, 1, C, 2] / [T, 1, R, 2] = centre + velocity * t, for points
+    [T, P, 2] (point p of row k is compared with the shapes where they are at t[k])."""
+    t = jnp.asarray(t)[:, None, None, None]
+    return obs.replace(circle_center=obs.circle_center + t * obs.circle_velocity,
+                       rect_center=obs.rect_center + t * obs.rect_velocity)
 
 
 def smoothstep(a: Any) -> Any:

@@ -392,11 +392,31 @@ def empty_reference(T: int) -> AbsTrajectory:
                          np.zeros((T, 4, 3), np.float32), np.zeros((T, 4), np.float32))
 
 
+def moving_obstacles(scenario: Any, t0: float = 0.0, capacity: tuple[int, int] | None = None) -> Any:
+    """The scenario's obstacles as the planner sees them for a plan that starts at time ``t0`` (s): each
+    moving one linearised there (:meth:`stages.motion.Motion.linearised`: centre + velocity x time, exact
+    for constant velocity; a waypoint motion's current segment extended over the whole horizon)."""
+    cm, rm = scenario.motions
+    circles, rects, cv, rv = [], [], [], []
+    for (c, r), m in zip(scenario.circles, cm, strict=True):
+        c, v = (c, (0.0, 0.0)) if m is None else m.linearised(c, t0)
+        circles.append((c, r))
+        cv.append(v)
+    for (c, size, yaw), m in zip(scenario.rectangles, rm, strict=True):
+        c, v = (c, (0.0, 0.0)) if m is None else m.linearised(c, t0)
+        rects.append((c, size, yaw))
+        rv.append(v)
+    return make_obstacles(circles, rects, capacity, circle_velocity=cv, rect_velocity=rv)
+
+
 def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: dict | None = None,
-               old_ref: AbsTrajectory | None = None, old_ref_mask: Any = None) -> Task:
+               old_ref: AbsTrajectory | None = None, old_ref_mask: Any = None, t0: float = 0.0) -> Task:
     """The runtime :class:`Task` for a scenario (its goals and obstacles) and a resolved plan config
     (its ``weights``, ``tolerances``, ``collision`` sections). ``capacities`` fixes the padded obstacle
-    array sizes ({"obstacles": (C, R), "step_obstacles": (C, R)}) so that MPC replans never recompile."""
+    array sizes ({"obstacles": (C, R), "step_obstacles": (C, R)}) so that MPC replans never recompile.
+    ``t0``: the time (s) of the plan's start state, for moving obstacles (:func:`moving_obstacles`); the
+    path-distance goal field is computed on the static obstacles only (the obstacle rewards keep the plan
+    off the moving ones)."""
     cap = config.get("capacity", {})
     caps = capacities or {
         "obstacles": (capacity_for(len(scenario.circles), cap.get("circles", 0)),
@@ -417,13 +437,15 @@ def build_task(scenario: Any, config: dict, horizon_steps: int, *, capacities: d
         goal_end_active=f(end is not None),
         goal_yaw=f(scenario.goal_end_yaw or 0.0),
         goal_yaw_active=f(scenario.goal_end_yaw is not None),
-        obstacles=make_obstacles(scenario.circles, scenario.rectangles, caps.get("obstacles")),
+        obstacles=moving_obstacles(scenario, t0, caps.get("obstacles")),
         step_obstacles=make_obstacles(scenario.step_circles, scenario.step_rectangles, caps.get("step_obstacles")),
         base_points=np.asarray(col.get("base_points", DEFAULT_BASE_POINTS), f),
         knee_offset=np.asarray(col.get("knee_offset", DEFAULT_KNEE_OFFSET), f),
         old_ref=empty_reference(horizon_steps) if old_ref is None else AbsTrajectory(*(np.asarray(a, f) for a in old_ref)),
         old_ref_mask=np.zeros(horizon_steps, f) if old_ref_mask is None else np.asarray(old_ref_mask, f),
-        goal_field=goal_field(end, scenario, config.get("goal_distance", DEFAULT_GOAL_DISTANCE)),
+        goal_field=goal_field(end, scenario.static_only() if scenario.moving else scenario,
+                              config.get("goal_distance", DEFAULT_GOAL_DISTANCE)),
+        t0=f(t0),
     )
 
 

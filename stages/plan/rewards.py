@@ -11,6 +11,10 @@ static (:class:`RewardStatic`): the VAE kind, the ellipsoid exponents/weights an
 
 Time indexing: decoded step k is k + 1 control steps after the current one, so with T steps the
 mid goal is checked at index T/2 - 1 (half the horizon ahead) and the end goal at T - 1.
+
+Moving obstacles: the plan's current step is at time ``task.t0`` (s, the run's simulated time), so step k
+is at t0 + (k + 1) dt, and the obstacle terms and :func:`violations` compare its points with the obstacles
+where they are then (:func:`stages.plan.obstacles.at_times`: centre + velocity x time). Holes are static.
 """
 
 from __future__ import annotations
@@ -20,10 +24,11 @@ from collections.abc import Callable
 from typing import Any
 
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from stages.plan.navigation import GoalField, field_distance
-from stages.plan.obstacles import Obstacles, inside, margin_penalty, potential
+from stages.plan.obstacles import Obstacles, at_times, inside, margin_penalty, potential
 from stages.robot.constants import CONTROL_DT, FOOT_RADIUS
 from stages.robot.representation import CONTACT, FEET, VEL_XY, YAW_RATE, AbsTrajectory
 from stages.robot.rotations import wrap_angle
@@ -131,6 +136,8 @@ class Task:
     the match-old-reference reward compares; all 0 = off).
     goal_field: path distance to the end goal (:mod:`stages.plan.navigation`); when active, the end-goal
     rewards use it instead of the straight-line error.
+    t0 [] s: the time of the plan's current step (moving obstacles are where they are at t0 + (k + 1) dt
+    at step k; 0 for an open-loop plan).
     """
 
     weights: dict
@@ -148,6 +155,7 @@ class Task:
     old_ref: AbsTrajectory
     old_ref_mask: Any
     goal_field: GoalField
+    t0: Any = np.float32(0.0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -323,9 +331,20 @@ def r_goal_pos_end_steps(d, start, task, static):
 # ----------------------------------------------------------------------------------------------
 
 
+def step_times(task: Task, T: int, dt: float = CONTROL_DT) -> Any:
+    """The times [T] (s) of a plan's T steps: t0 + (k + 1) dt."""
+    return task.t0 + dt * jnp.arange(1, T + 1, dtype=jnp.float32)
+
+
+def obstacles_at_steps(task: Task, T: int, dt: float = CONTROL_DT) -> Obstacles:
+    """The task's obstacles where they are at each of the plan's T steps (centres [T, 1, ., 2])."""
+    return at_times(task.obstacles, step_times(task, T, dt))
+
+
 def _obs(points, task, static):
-    return potential(points, task.obstacles, task.tol["obs_circle_tol"], task.tol["obs_rect_tol"],
-                     static.obs_rect_ells_expos, static.obs_rect_ells_weights)
+    """Obstacle potential of points [T, P, 2] (plan step k against the obstacles at its time) -> [T, P]."""
+    return potential(points, obstacles_at_steps(task, points.shape[0], static.dt), task.tol["obs_circle_tol"],
+                     task.tol["obs_rect_tol"], static.obs_rect_ells_expos, static.obs_rect_ells_weights)
 
 
 def r_obs_avoid_base(d, start, task, static):
@@ -408,10 +427,11 @@ def total_reward(d, start, task: Task, static: RewardStatic) -> tuple[Any, dict[
 
 
 def violations(d, task: Task) -> dict[str, Any]:
-    """Time steps where any collision point is inside an obstacle (exact geometry, no tolerance), and
-    where a foot in contact (c > 0.5) is inside a step obstacle."""
+    """Time steps where any collision point is inside an obstacle (exact geometry, no tolerance; the
+    obstacles where they are at the step's time), and where a foot in contact (c > 0.5) is inside a step
+    obstacle."""
     base, feet, extra = collision_points(d, task)
     pts = jnp.concatenate([base, feet, extra], 1)
-    obs_steps = jnp.sum(jnp.any(inside(pts, task.obstacles), -1))
+    obs_steps = jnp.sum(jnp.any(inside(pts, obstacles_at_steps(task, pts.shape[0])), -1))
     in_step = inside(d.abs.feet_pos[..., :2], task.step_obstacles) & (d.abs.contact > 0.5)
     return {"obstacle_violation_steps": obs_steps, "step_obstacle_violation_steps": jnp.sum(jnp.any(in_step, -1))}

@@ -26,7 +26,10 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
     obstacles:                         # normal obstacles (nothing of the robot may enter)
       circles: [{center: [x, y], radius: r}]
       rectangles: [{center: [x, y], size: [sx, sy], yaw: 0.0}]
-    step_obstacles:                    # holes: no foot contact inside; same shapes, plus
+      # either may move (see "Moving obstacles" below):
+      #   motion: {velocity: [vx, vy]}                        m/s, from `center` at t = 0
+      #   motion: {waypoints: [[t, x, y], ...], loop: false}  no `center` then (it is the t = 0 position)
+    step_obstacles:                    # holes (static): no foot contact inside; same shapes, plus
       checkerboard: {center: [x, y], cell: 0.15, rows: 8, cols: 15, yaw: 0.0, phase: 0}
     weights: {goal_pos_end: 13000}     # reward-weight overrides (names: stages.plan.rewards)
     tolerances: {step_obs_rect_tol: 0.05}
@@ -34,6 +37,14 @@ Schema (every key optional unless marked; unknown keys are errors; lengths m, an
     collision: {knee_offset: [-0.2, 0.0]}
     algorithm: {components: 5, samples: 50}          # planner settings (config keys of `plan`, incl. capacity)
     mpc: {duration_s: 45.0, replan_steps: 50}   # execute --mpc: run length, control steps between replans
+
+Moving obstacles (:mod:`stages.motion`): ``velocity`` moves the centre at a constant velocity from
+``center`` at t = 0 (t: the run's simulated time, s); ``waypoints`` are [t, x, y] rows with times >= 0
+and increasing, linear between them, holding still before the first and after the last; ``loop: true``
+repeats them with the period of the last time and needs a closed path (the last waypoint at the first's
+position). Speeds at most ``stages.motion.MAX_SPEED`` (3 m/s), at most 1000 waypoints. The start must be
+clear of every obstacle where it is at t = 0; goals are checked against the static obstacles only (a
+moving one may pass over a goal). Holes do not move.
 
 A checkerboard of ``rows`` x ``cols`` cells (rows along the board's x axis) makes every second cell
 a hole, starting with the corner cell when ``phase`` is 0. Built-in scenarios live in
@@ -81,6 +92,7 @@ _OBS = {"circles", "rectangles"}
 _STEP_OBS = {"circles", "rectangles", "checkerboard"}
 _CIRCLE = {"center", "radius"}
 _RECT = {"center", "size", "yaw"}
+_MOTION = {"velocity", "waypoints", "loop"}
 _BOARD = {"center", "cell", "rows", "cols", "yaw", "phase"}
 _COLLISION = {"base_points", "knee_offset", "obs_rect_ells_expos", "obs_rect_ells_weights",
               "step_obs_rect_ells_expos", "step_obs_rect_ells_weights"}
@@ -111,8 +123,11 @@ class Scenario:
     goal_sequence: tuple[tuple[float, float], ...] = ()
     reach_tolerance: float = 0.15
     goal_sample: dict | None = None
-    circles: tuple = ()  # ((x, y), r)
+    circles: tuple = ()  # ((x, y), r); a moving one where it is at t = 0
     rectangles: tuple = ()  # ((x, y), (sx, sy), yaw)
+    # stages.motion.Motion or None per circle / rectangle (shorter tuples: the rest are static)
+    circle_motion: tuple = ()
+    rect_motion: tuple = ()
     step_circles: tuple = ()
     step_rectangles: tuple = ()
     weights: dict = dataclasses.field(default_factory=dict)
@@ -134,6 +149,24 @@ class Scenario:
     def with_start(self, xy=None, yaw=None) -> Scenario:
         return dataclasses.replace(self, start_xy=self.start_xy if xy is None else tuple(map(float, xy)),
                                    start_yaw=self.start_yaw if yaw is None else float(yaw))
+
+    @property
+    def motions(self) -> tuple[tuple, tuple]:
+        """(circle motions, rectangle motions): a Motion or None for every circle and rectangle."""
+        pad = lambda m, n: tuple(m[:n]) + (None,) * (n - len(m[:n]))
+        return pad(self.circle_motion, len(self.circles)), pad(self.rect_motion, len(self.rectangles))
+
+    @property
+    def moving(self) -> bool:
+        """Whether an obstacle of the scene moves."""
+        return any(m is not None for ms in self.motions for m in ms)
+
+    def static_only(self) -> Scenario:
+        """The scene without its moving obstacles (what the path-distance goal field is computed on)."""
+        cm, rm = self.motions
+        return dataclasses.replace(self, circles=tuple(c for c, m in zip(self.circles, cm, strict=True) if m is None),
+                                   rectangles=tuple(r for r, m in zip(self.rectangles, rm, strict=True) if m is None),
+                                   circle_motion=(), rect_motion=())
 
     @property
     def goal_points(self) -> list[tuple[float, float]]:
@@ -216,29 +249,97 @@ class _Ctx:
         return v
 
 
-def _shapes(ctx: _Ctx, d: Any, field: str, allowed: set[str]) -> tuple[list, list]:
+def _shapes(ctx: _Ctx, d: Any, field: str, allowed: set[str], moving: bool = False) -> tuple[list, list, list, list]:
+    """(circles, rectangles, circle motions, rectangle motions) of an obstacles section; ``moving``: shapes
+    may have a ``motion`` (the obstacles; holes are static)."""
     d = ctx.keys(d if d is not None else {}, field, allowed)
-    circles, rects = [], []
+    circles, rects, cmot, rmot = [], [], [], []
     for i, c in enumerate(_as_list(ctx, d.get("circles", []), f"{field}.circles")):
         f = f"{field}.circles[{i}]"
-        c = ctx.keys(c, f, _CIRCLE)
-        if "center" not in c or "radius" not in c:
-            ctx.fail(f, "needs 'center' [x, y] and 'radius' (> 0)")
-        circles.append((ctx.vec(c["center"], f + ".center"),
-                        ctx.number(c["radius"], f + ".radius", positive=True, bound=limits.WORKSPACE_M)))
+        _static_holes(ctx, c, f, moving)
+        c = ctx.keys(c, f, _CIRCLE | ({"motion"} if moving else set()))
+        motion, center = _motion_of(ctx, c, f, "needs 'center' [x, y] and 'radius' (> 0)", "radius" in c)
+        circles.append((center, ctx.number(c["radius"], f + ".radius", positive=True, bound=limits.WORKSPACE_M)))
+        cmot.append(motion)
     for i, r in enumerate(_as_list(ctx, d.get("rectangles", []), f"{field}.rectangles")):
         f = f"{field}.rectangles[{i}]"
-        r = ctx.keys(r, f, _RECT)
-        if "center" not in r or "size" not in r:
-            ctx.fail(f, "needs 'center' [x, y] and 'size' [sx, sy] (> 0); 'yaw' is optional")
-        rects.append((ctx.vec(r["center"], f + ".center"),
-                      ctx.vec(r["size"], f + ".size", positive=True, bound=2 * limits.WORKSPACE_M),
+        _static_holes(ctx, r, f, moving)
+        r = ctx.keys(r, f, _RECT | ({"motion"} if moving else set()))
+        motion, center = _motion_of(ctx, r, f, "needs 'center' [x, y] and 'size' [sx, sy] (> 0); 'yaw' is optional",
+                                    "size" in r)
+        rects.append((center, ctx.vec(r["size"], f + ".size", positive=True, bound=2 * limits.WORKSPACE_M),
                       ctx.number(r.get("yaw", 0.0), f + ".yaw")))
+        rmot.append(motion)
     if "checkerboard" in d:
         rects += _checkerboard(ctx, d["checkerboard"], f"{field}.checkerboard")
     if len(circles) + len(rects) > limits.MAX_SHAPES:
         ctx.fail(field, f"holds {len(circles) + len(rects)} shapes, more than {limits.MAX_SHAPES} (docs/limits.md)")
-    return circles, rects
+    if not any(m is not None for m in cmot + rmot):
+        cmot, rmot = [], []
+    return circles, rects, cmot, rmot
+
+
+def _static_holes(ctx: _Ctx, shape: Any, field: str, moving: bool) -> None:
+    """Holes do not move: a ``motion`` there is an error saying so (rather than "not a known key")."""
+    if not moving and isinstance(shape, Mapping) and "motion" in shape:
+        ctx.fail(f"{field}.motion", "is not allowed: holes (step_obstacles) do not move; only obstacles "
+                                    "(the obstacles section) can have a motion")
+
+
+def _motion_of(ctx: _Ctx, shape: dict, field: str, needs: str, has_size: bool) -> tuple[Any, tuple[float, float]]:
+    """(the shape's Motion or None, its centre at t = 0): waypoint motion gives the centre, else 'center'."""
+    motion = _motion(ctx, shape["motion"], field + ".motion") if "motion" in shape else None
+    if motion is not None and motion.waypoints:
+        if "center" in shape:
+            ctx.fail(field + ".center", "is given by motion.waypoints (the position at t = 0): drop 'center'")
+        if not has_size:
+            ctx.fail(field, needs.replace("'center' [x, y] and ", ""))
+        return motion, tuple(float(v) for v in motion.position(None, 0.0))
+    if "center" not in shape or not has_size:
+        ctx.fail(field, needs)
+    return motion, ctx.vec(shape["center"], field + ".center")
+
+
+def _motion(ctx: _Ctx, m: Any, field: str) -> Any:
+    """A validated ``motion`` mapping -> :class:`stages.motion.Motion`."""
+    from stages import motion as M
+
+    m = ctx.keys(m, field, _MOTION)
+    if ("velocity" in m) == ("waypoints" in m):
+        ctx.fail(field, "needs exactly one of 'velocity' [vx, vy] (m/s) or 'waypoints' [[t, x, y], ...] (s, m)")
+    if "velocity" in m:
+        if "loop" in m:
+            ctx.fail(field + ".loop", "applies to waypoints only (a constant velocity never comes back)")
+        v = ctx.vec(m["velocity"], field + ".velocity", bound=M.MAX_SPEED)
+        if math.hypot(*v) > M.MAX_SPEED:
+            ctx.fail(field + ".velocity", f"is {math.hypot(*v):g} m/s, faster than {M.MAX_SPEED:g} m/s (docs/limits.md)")
+        return M.Motion(velocity=v)
+    wps = _as_list(ctx, m["waypoints"], field + ".waypoints")
+    if not 2 <= len(wps) <= M.MAX_WAYPOINTS:
+        ctx.fail(field + ".waypoints", f"needs 2 to {M.MAX_WAYPOINTS} waypoints [t, x, y], got {len(wps)}")
+    rows = []
+    for i, w in enumerate(wps):
+        f = f"{field}.waypoints[{i}]"
+        if not isinstance(w, list | tuple) or len(w) != 3:
+            ctx.fail(f, f"must be [t, x, y] (s, m, m), got {clip(w)}")
+        t = ctx.number(w[0], f + "[0]", nonneg=True, bound=limits.MAX_DURATION_S)
+        x, y = (ctx.number(v, f"{f}[{k + 1}]", bound=limits.WORKSPACE_M) for k, v in enumerate(w[1:]))
+        if rows:
+            t_prev, x_prev, y_prev = rows[-1]
+            if t <= t_prev:
+                ctx.fail(f, f"has time {t:g} s, not after the previous waypoint's {t_prev:g} s (times must increase)")
+            speed = math.hypot(x - x_prev, y - y_prev) / (t - t_prev)
+            if speed > M.MAX_SPEED:
+                ctx.fail(f, f"is reached at {speed:.3g} m/s from the previous waypoint, faster than "
+                            f"{M.MAX_SPEED:g} m/s (docs/limits.md)")
+        rows.append((t, x, y))
+    loop = m.get("loop", False)
+    if not isinstance(loop, bool):
+        ctx.fail(field + ".loop", f"must be true or false, got {clip(loop)}")
+    if loop and math.hypot(rows[-1][1] - rows[0][1], rows[-1][2] - rows[0][2]) > 1e-6:
+        ctx.fail(field + ".loop", "needs a closed path: the last waypoint at the first one's position "
+                                  f"({rows[0][1]:g}, {rows[0][2]:g}), got ({rows[-1][1]:g}, {rows[-1][2]:g})")
+    return M.Motion(waypoints=tuple(rows), loop=loop)
 
 
 def _as_list(ctx: _Ctx, v: Any, field: str) -> list:
@@ -349,8 +450,9 @@ def parse_scenario(data: Any, source: str = "<dict>") -> Scenario:
     if "sample" in g:
         kw["goal_sample"] = _goal_sample(ctx, g["sample"], "goals.sample")
 
-    kw["circles"], kw["rectangles"] = map(tuple, _shapes(ctx, d.get("obstacles"), "obstacles", _OBS))
-    kw["step_circles"], kw["step_rectangles"] = map(tuple, _shapes(ctx, d.get("step_obstacles"), "step_obstacles", _STEP_OBS))
+    kw["circles"], kw["rectangles"], kw["circle_motion"], kw["rect_motion"] = map(
+        tuple, _shapes(ctx, d.get("obstacles"), "obstacles", _OBS, moving=True))
+    kw["step_circles"], kw["step_rectangles"] = map(tuple, _shapes(ctx, d.get("step_obstacles"), "step_obstacles", _STEP_OBS)[:2])
 
     from stages.plan.rewards import DEFAULT_TOLERANCES, DEFAULT_WEIGHTS
 
@@ -383,14 +485,17 @@ STANDING_FEET_XY = feet_in_base(robot_constants.DEFAULT_JOINT_POS)[:, :2]
 STANCE_REACH = float(np.linalg.norm(STANDING_FEET_XY, axis=1).min())
 
 
-def _shape_names(sc: Scenario, holes: bool) -> list[tuple[str, str, tuple]]:
-    """(field name, kind, shape) of the obstacles (or holes) of ``sc``, as the file names them."""
+def _shape_names(sc: Scenario, holes: bool, static: bool = False) -> list[tuple[str, str, tuple]]:
+    """(field name, kind, shape) of the obstacles (or holes) of ``sc``, as the file names them (moving
+    obstacles where they are at t = 0; ``static``: without the moving ones)."""
     pre = "step_obstacles" if holes else "obstacles"
     circles, rects = (sc.step_circles, sc.step_rectangles) if holes else (sc.circles, sc.rectangles)
+    cm, rm = ((None,) * len(circles), (None,) * len(rects)) if holes else sc.motions
     listed = len(((sc.raw.get(pre) or {}).get("rectangles")) or [])
-    out = [(f"{pre}.circles[{i}]", "circle", c) for i, c in enumerate(circles)]
+    out = [(f"{pre}.circles[{i}]", "circle", c) for i, (c, m) in enumerate(zip(circles, cm, strict=True))
+           if not (static and m is not None)]
     out += [(f"{pre}.rectangles[{i}]" if i < listed else f"a {pre}.checkerboard hole", "rect", r)
-            for i, r in enumerate(rects)]
+            for i, (r, m) in enumerate(zip(rects, rm, strict=True)) if not (static and m is not None)]
     return out
 
 
@@ -424,6 +529,7 @@ def scene_problems(sc: Scenario) -> list[str]:
                    "'goals' has no goal: give goals.end [x, y], a goals.sequence or a goals.sample"
                    + (" (goals.mid is a goal on the way to goals.end)" if sc.goal_mid is not None else ""))
     obstacles, holes = _shape_names(sc, False), _shape_names(sc, True)
+    static = _shape_names(sc, False, static=True)  # a moving obstacle may pass over a goal
     start = np.asarray([sc.start_xy], float)
     c, s = math.cos(sc.start_yaw), math.sin(sc.start_yaw)
     feet = start + STANDING_FEET_XY @ np.array([[c, s], [-s, c]])
@@ -441,7 +547,7 @@ def scene_problems(sc: Scenario) -> list[str]:
             continue
         at = f"'{field}' ({xy[0]:g}, {xy[1]:g})"
         point = np.asarray([xy], float)
-        if (name := _first_inside(point, obstacles)) is not None:
+        if (name := _first_inside(point, static)) is not None:
             out.append(f"{at} lies inside {name} (an obstacle); the plan cannot reach it: move the goal out of it")
         elif (name := _first_inside(point, holes, STANCE_REACH)) is not None:
             out.append(f"{at} lies more than {STANCE_REACH:.2f} m inside {name} (a hole): no stance keeps the "
@@ -460,7 +566,7 @@ def check_scene(sc: Scenario) -> Scenario:
 
 
 def scene_fingerprint(sc: Scenario) -> str:
-    """sha256 (16 hex) of a scene's geometry: start, goals, obstacles and holes (to 0.1 mm), so a plan can be
+    """sha256 (16 hex) of a scene's geometry: start, goals, obstacles (and their motions) and holes (to 0.1 mm), so a plan can be
     checked against the scenario it is executed in."""
     import hashlib
 
@@ -472,6 +578,8 @@ def scene_fingerprint(sc: Scenario) -> str:
     doc = {k: r(getattr(sc, k)) for k in ("start_xy", "goal_end", "goal_mid", "goal_sequence", "circles", "rectangles",
                                           "step_circles", "step_rectangles")}
     doc["start_yaw"] = r(sc.start_yaw)
+    if sc.moving:  # static scenes keep the fingerprint they had before motions existed
+        doc["motion"] = [[None if m is None else m.raw() for m in ms] for ms in sc.motions]
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
 
 

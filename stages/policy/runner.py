@@ -117,6 +117,8 @@ class Runner:
         self.ref_t = 0
         self.steps = 0
         self._next = None  # (obs, robot) after the last step: the next step's observation (same state and reference)
+        # called with the MjData before every physics step (execute: moves the scene's mocap obstacles)
+        self.before_substep: Any = None
 
     # --- state -------------------------------------------------------------------------------------
 
@@ -196,7 +198,10 @@ class Runner:
         self._prev_feet = np.asarray(robot.feet_pos)
         self._prev_linvel_body = self._rot().T @ self.data.qvel[0:3]
         act = constants.ACTUATOR_TO_JOINT
+        hook = self.before_substep
         for _ in range(self._n_sub):
+            if hook is not None:
+                hook(self.data)
             if self._position:
                 self.data.ctrl[:] = targets[act]
             else:

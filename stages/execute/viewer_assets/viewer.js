@@ -124,6 +124,7 @@
   // ---- obstacles, holes, goals -------------------------------------------------------------------
   const H = S.obstacle_height;
   const obstacleMat = new THREE.MeshStandardMaterial({ color: srgb(S.colors.obstacle), roughness: 0.7 });
+  const obstacleMeshes = [];
   for (const o of S.obstacles) {
     let geo;
     if (o.type === "Circle") geo = new THREE.CylinderGeometry(o.radius, o.radius, H, 48).rotateX(Math.PI / 2);
@@ -133,6 +134,16 @@
     if (o.type !== "Circle") m.rotation.z = o.yaw;
     m.castShadow = m.receiveShadow = true;
     scene.add(m);
+    obstacleMeshes.push(m);
+  }
+  // moving obstacles: their centres at every frame [N, M, 2]
+  const moving = S.moving ? S.moving.index : [];
+  const movingXY = S.moving ? decode(S.moving.xy) : null;
+  function placeObstacles(i) {
+    for (let k = 0; k < moving.length; k++) {
+      const o = (i * moving.length + k) * 2;
+      obstacleMeshes[moving[k]].position.set(movingXY[o], movingXY[o + 1], H / 2);
+    }
   }
   const flat = (color, opacity, z) => {
     const mat = new THREE.MeshStandardMaterial({ color: srgb(color), transparent: opacity < 1, opacity, roughness: 0.8,
@@ -330,6 +341,7 @@
   document.title = document.getElementById("title").textContent + " - gmmloco replay";
 
   function applyFrame(i) {
+    placeObstacles(i);
     for (let b = 0; b < B; b++) {
       const o = i * B + b;
       bodies[b].position.set(bodyPos[o * 3], bodyPos[o * 3 + 1], bodyPos[o * 3 + 2]);
@@ -454,6 +466,7 @@
     pause: () => setPlaying(false),
     time: (i) => time[i ?? frame],
     robotPosition: () => bodies[0].getWorldPosition(new THREE.Vector3()).toArray(),
+    obstaclePosition: (k) => obstacleMeshes[k].position.toArray(),
     robotScreenBox: () => {
       // the robot's bounding box in CSS pixels of the page
       robot.updateMatrixWorld(true);
