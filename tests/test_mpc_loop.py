@@ -474,3 +474,86 @@ def test_predict_start_with_a_realtime_driver_holds_an_early_plan_and_skips_ahea
     assert [r.start.base_pos[0] - measured_x for r in planner.requests[1:]] == pytest.approx([0.25, 0.25], abs=1e-6)
     assert [(r.step, r.active_step) for r in state.replans] == [(50, 75), (100, 125), (150, 190)]
     assert state.current_start == 175 and sim.runner.ref_t == 15 + (200 - 190)
+
+
+@pytest.mark.parametrize("R,delay", [(10, 7), (25, 15), (50, 15)])
+def test_every_replan_rate_keeps_slots_delays_switches_and_predicted_starts_consistent(R, delay):
+    """mpc.replan_steps 10, 25 and 50 (0.2, 0.5, 1 s) with a fixed delay below the period and the predicted
+    start: an optimisation on every slot, each started from the reference's state ``delay`` steps ahead
+    (the step it is applied at, its start_step) and applied there from its own step 0, the match-old-
+    reference window the step after the start, no slot missed."""
+    s = MpcSettings(horizon_steps=T, replan_steps=R, delay=delay, predict_start=True)
+    sim, planner = FakeSim(), WalkingPlanner()
+    first = _walking_plan(0.0)
+    sim.runner.set_reference(_reference(first), 0)
+    state = MpcState(next_replan=R, last_delay=delay, current=first, current_start=0)
+    driver = SimulatedDelay(planner, s)
+    steps = 4 * R + delay + 3
+    while not mpc_done(state, steps):
+        mpc_step(state, sim, driver, s)
+    slots = list(range(R, steps, R))
+    assert [r.step for r in planner.requests] == slots and [r.start_step for r in planner.requests] == [k + delay for k in slots]
+    assert [(r.step, r.active_step, r.delay_steps) for r in state.replans] == [(k, k + delay, delay) for k in slots
+                                                                                 if k + delay < steps]
+    assert state.missed == 0 and sim.runner.ref_t == steps - state.replans[-1].active_step  # followed from its step 0
+    assert all(r.old_mask.sum() == 1 and r.old_mask[0] == 1.0 for r in planner.requests)
+    # each plan walks 0.01 m a step from its start: the predicted start is the reference `delay` steps on
+    xs = [r.start.base_pos[0] for r in planner.requests]
+    measured_x = float(standing_history(3).base_pos[-1][0])
+    assert xs == pytest.approx([measured_x + 0.01 * delay] * len(xs), abs=1e-6)
+    assert [r.elapsed for r in planner.requests[1:]] == [R] * (len(slots) - 1)  # warm starts move on one period
+
+
+def test_a_fixed_delay_must_be_shorter_than_the_replan_period():
+    """Delay 15 at replan 10: the plan of one slot would land after the next slot, so the predicted start,
+    the old-reference window and the slots disagree. The execute config refuses it in one line (MPC only);
+    MpcSettings refuses it too; --delay auto and --realtime let a slow plan miss slots instead."""
+    from stages.errors import UsageError
+    from stages.execute import stage
+    from stages.plan.scenario import load_scenario
+
+    sc = load_scenario("slalom")
+    with pytest.raises(UsageError) as e:
+        stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=10"], options={"mpc.delay": 15})
+    msg = str(e.value)
+    assert "mpc.delay (--delay 15) must be shorter than mpc.replan_steps (10)" in msg and "--delay 9" in msg and "\n" not in msg
+    for R, d in ((10, 9), (25, 15), (50, 15)):
+        ex = stage.resolve_config(sc, mode="mpc", sets=[f"mpc.replan_steps={R}"], options={"mpc.delay": d})["execute"]
+        assert (ex["mpc"]["replan_steps"], ex["mpc"]["delay"]) == (R, d)
+    auto = stage.resolve_config(sc, mode="mpc", sets=["mpc.replan_steps=10"], options={"mpc.delay_mode": "auto"})
+    assert auto["execute"]["mpc"]["delay_mode"] == "auto"
+    assert stage.resolve_config(sc, mode="open_loop", sets=["mpc.replan_steps=10"])["execute"]["mode"] == "open_loop"
+    with pytest.raises(ValueError, match="fixed delay"):
+        MpcSettings(horizon_steps=T, replan_steps=10, delay=15)
+
+
+def test_mpc_planner_tasks_see_moving_obstacles_at_the_replans_start_time(monkeypatch):
+    """MpcPlanner.task: a moving scene's task carries the plan's start time (request.start_step x 0.02 s);
+    a waypoint motion is linearised again at every replan (its segment at that time); a static scene's
+    task is the cached one, unchanged."""
+    from stages.execute import planning
+    from stages.execute.mpc import PlanRequest
+    from stages.plan.scenario import parse_scenario
+    from stages.plan.stage import default_config
+
+    monkeypatch.setattr(planning, "cached_planner", lambda model, spec: SimpleNamespace(spec=spec, dim=8))
+    cfg = {**default_config(), "iterations": 70, "samples": 50, "horizon_s": 2.0}
+    model = SimpleNamespace(kind="spline", dt=0.02)
+    wp = {"waypoints": [[0.0, 1.0, -1.0], [1.0, 1.0, 1.0], [2.0, 3.0, 1.0]]}
+    moving = parse_scenario({"name": "m", "goals": {"end": [2.0, 0.0]},
+                             "obstacles": {"circles": [{"radius": 0.2, "motion": wp}]}})
+    p = planning.MpcPlanner(model, moving, cfg, key=np.zeros(2, np.uint32), replan_steps=25)
+    early, late = p.task((2.0, 0.0), t0=0.5), p.task((2.0, 0.0), t0=1.5)
+    assert float(early.t0) == 0.5 and float(late.t0) == 1.5
+    np.testing.assert_allclose(early.obstacles.circle_velocity[0], [0.0, 2.0])
+    np.testing.assert_allclose(late.obstacles.circle_velocity[0], [2.0, 0.0])
+    for task, t0, where in ((early, 0.5, [1.0, 0.0]), (late, 1.5, [2.0, 1.0])):
+        o = task.obstacles
+        np.testing.assert_allclose(o.circle_center[0] + t0 * o.circle_velocity[0], where, atol=1e-5)
+    assert early.goal_field is late.goal_field  # computed once per goal
+    # the requests carry the start step: the loop's predicted start (test above), the first plan's 0
+    assert PlanRequest(None, None, None, None, 0, None, 0).start_step == 0
+    static = parse_scenario({"name": "s", "goals": {"end": [2.0, 0.0]}, "obstacles": {"circles": [
+        {"center": [1.0, 0.0], "radius": 0.2}]}})
+    ps = planning.MpcPlanner(model, static, cfg, key=np.zeros(2, np.uint32), replan_steps=25)
+    assert ps.task((2.0, 0.0), t0=3.0) is ps.task((2.0, 0.0)) and float(ps.task((2.0, 0.0)).t0) == 0.0

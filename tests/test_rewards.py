@@ -316,3 +316,52 @@ def test_gradients_match_finite_differences(name):
             fd = (f(jax.tree.map(lambda a, b: a + h * b, th, u)) - f(jax.tree.map(lambda a, b: a - h * b, th, u))) / (2 * h)
             an = sum(jnp.sum(a * b) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(u), strict=True))
             assert float(an) == pytest.approx(float(fd), rel=1e-4, abs=1e-7)
+
+
+# ----------------------------------------------------------------------------------------------
+# moving obstacles: each plan step against the obstacles where they are at its time
+# ----------------------------------------------------------------------------------------------
+
+
+def moving_task(obstacles, T, t0=0.0):
+    from stages.plan.stage import default_config
+
+    return build_task(parse_scenario({"name": "t", "obstacles": obstacles}), default_config(), T, t0=t0)
+
+
+def test_a_moving_circles_potential_at_a_step_is_the_static_one_at_its_centre_then():
+    T, t0, v = 10, 0.5, (3.0, 0.0)
+    d = straight(T)  # the base stands at the origin
+    moving = moving_task({"circles": [{"center": [-1.8, 0.0], "radius": 0.1, "motion": {"velocity": list(v)}}]}, T, t0)
+    per_step = []
+    for k in range(T):  # step k is at t0 + (k + 1) dt: the centre is at -1.8 + 3 (0.5 + 0.02 (k + 1)), -0.24 .. 0.3
+        c = -1.8 + v[0] * (t0 + (k + 1) * DT)
+        per_step.append(term("obs_avoid_base", d, task_for({"obstacles": {"circles": [{"center": [c, 0.0], "radius": 0.1}]}})))
+    assert term("obs_avoid_base", d, moving) == pytest.approx(np.mean(per_step), rel=1e-5)
+    assert min(per_step) < -0.1 and max(per_step) == 0.0  # it passes through the tolerance during the plan
+    from stages.plan.obstacles import potential
+
+    pot = potential(d.abs.base_pos[:, None, :2], R.obstacles_at_steps(moving, T), 0.1, 0.25, (2, 4, 6), (1, 1, 3))[:, 0]
+    np.testing.assert_allclose(-np.asarray(pot), per_step, atol=1e-5)  # float32 centres
+
+
+def test_a_plan_pays_for_a_moving_obstacle_where_it_will_be_not_where_it_is():
+    """A 2 s plan walking along x at 1 m/s passes x = 1 at t = 1 s. A circle at (1, 0) that moves away
+    sideways at 2 m/s is gone by then (no cost, no violation) where the same circle standing still blocks
+    it; one that starts 2 m to the side and arrives at (1, 0) at t = 1 s costs as the blocking one does,
+    unless the plan starts 1 s later (t0), when it has passed."""
+    T = 100
+    d = straight(T, v=(1.0, 0.0))
+    names = ("obs_avoid_base", "obs_avoid_feet", "obs_avoid_additional")
+    cost = lambda task: sum(term(n, d, task) for n in names)  # noqa: E731
+    viol = lambda task: int(R.violations(d, task)["obstacle_violation_steps"])  # noqa: E731
+    circle = lambda c, v=None, t0=0.0: moving_task({"circles": [{"center": c, "radius": 0.2} | (  # noqa: E731
+        {"motion": {"velocity": v}} if v else {})]}, T, t0)
+    blocking, leaving = circle([1.0, 0.0]), circle([1.0, 0.0], [0.0, 2.0])
+    assert cost(blocking) < -0.1 and viol(blocking) > 10
+    assert cost(leaving) == 0.0 and viol(leaving) == 0
+    side, arriving = circle([1.0, -2.0]), circle([1.0, -2.0], [0.0, 2.0])
+    assert cost(side) == 0.0 and viol(side) == 0
+    assert cost(arriving) < -0.05 and viol(arriving) > 0
+    late = circle([1.0, -2.0], [0.0, 2.0], t0=1.0)  # a plan that starts 1 s later: it has passed
+    assert cost(late) == 0.0 and viol(late) == 0

@@ -47,7 +47,8 @@ def _draw_moving(ax, scene: SceneSpec, executed_xy: np.ndarray, t: np.ndarray) -
         for k, tk in enumerate(times):
             shape = at_time(ob, tk)
             _draw_shape(ax, shape, color="#b5533c", alpha=0.12 + 0.28 * k / max(MOVING_SNAPSHOTS - 1, 1), lw=0)
-            ax.annotate(f"{tk:.0f}s", (shape.x, shape.y), fontsize=6, ha="center", va="center", color="0.25")
+            ax.annotate(f"{tk:.{0 if t[-1] >= 10 else 1}f}s", (shape.x, shape.y), fontsize=6, ha="center", va="center",
+                        color="0.25")
         d = base_obstacle_distance(SceneSpec(obstacles=(ob,)), executed_xy, t)
         k = int(np.argmin(d))
         _draw_shape(ax, at_time(ob, t[k]), facecolor="#b5533c", edgecolor="k", alpha=0.85, lw=0.8)

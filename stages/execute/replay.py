@@ -27,7 +27,14 @@ import numpy as np
 
 from stages.artifact import atomic_path
 from stages.errors import ArtifactError
-from stages.execute.scene import GOAL_RGBA, OBSTACLE_HEIGHT, OBSTACLE_RGBA, STEP_RGBA, SceneSpec, obstacle_tracks
+from stages.execute.scene import (
+    GOAL_RGBA,
+    OBSTACLE_HEIGHT,
+    OBSTACLE_RGBA,
+    STEP_RGBA,
+    SceneSpec,
+    obstacle_tracks,
+)
 from stages.robot.constants import CONTROL_DT
 
 ASSETS = Path(__file__).with_name("viewer_assets")
