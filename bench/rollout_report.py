@@ -28,18 +28,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 FEET = ("FL", "FR", "RL", "RR")
 
 
-def collisions_by_body(scene, qpos: np.ndarray) -> dict[str, int]:
+def collisions_by_body(scene, qpos: np.ndarray, time: np.ndarray | None = None) -> dict[str, int]:
+    """Contacts by robot body over the replayed states; moving obstacles where they were at ``time`` [N]
+    (default 0.02 s apart)."""
     import mujoco
 
-    from stages.execute.scene import build_model, robot_obstacle_contact_bodies
+    from stages.execute.scene import build_model, mocap_ids, place_obstacles, robot_obstacle_contact_bodies
 
     if not scene.obstacles:
         return {}
     model, ids = build_model(scene)
     data = mujoco.MjData(model)
+    mocap = mocap_ids(model, scene)
+    time = np.arange(len(qpos)) * 0.02 if time is None else np.asarray(time, float)
     counts: Counter = Counter()
-    for q in qpos:
+    for q, t in zip(qpos, time, strict=True):
         data.qpos[:] = q
+        place_obstacles(data, scene, mocap, float(t))
         mujoco.mj_forward(model, data)
         counts.update(model.body(int(b)).name for b in robot_obstacle_contact_bodies(model, data, ids))
     return dict(counts.most_common())
@@ -77,7 +82,7 @@ def report(path: Path) -> dict:
         "goal_times_s": times,
         "longest_leg_s": round(float(legs.max()), 2) if len(legs) else None,
         "collision_steps": int(np.sum(r["errors"]["collisions"] > 0)),
-        "collisions_by_body": collisions_by_body(scene, r["robot"]["qpos"]),
+        "collisions_by_body": collisions_by_body(scene, r["robot"]["qpos"], r["robot"]["time"]),
         "step_contacts": step_contacts(scene, r["robot"]["feet_pos"], r["robot"]["contact"], r["reference"]["feet_pos"]),
     }
 

@@ -472,6 +472,8 @@ def test_predict_start_with_a_realtime_driver_holds_an_early_plan_and_skips_ahea
     # its step 125; 3 is ready after 40, 15 steps late, and is followed from its step 15
     assert planner.requests[0].start.base_pos[0] == pytest.approx(measured_x, abs=1e-6)
     assert [r.start.base_pos[0] - measured_x for r in planner.requests[1:]] == pytest.approx([0.25, 0.25], abs=1e-6)
+    # the times the plans start at (moving obstacles are placed for them): the predicted step, simulated time
+    assert [r.start_step - r.step for r in planner.requests] == [0, 25, 25]
     assert [(r.step, r.active_step) for r in state.replans] == [(50, 75), (100, 125), (150, 190)]
     assert state.current_start == 175 and sim.runner.ref_t == 15 + (200 - 190)
 

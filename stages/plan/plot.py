@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from stages.artifact import atomic_path
+from stages.robot.constants import CONTROL_DT
 
 FOOT_COLORS = ("tab:red", "tab:orange", "tab:purple", "tab:brown")  # FL FR RL RR
 FEET = ("FL", "FR", "RL", "RR")
@@ -32,7 +33,9 @@ def _save(fig: Any, path: str | Path, force: bool) -> Path:
     return Path(path)
 
 
-def draw_obstacles(ax: Any, scenario: Any) -> None:
+def draw_obstacles(ax: Any, scenario: Any, horizon_s: float = 0.0) -> None:
+    """Obstacles and holes; a moving obstacle where it is at t = 0 (an open-loop plan's start), and with
+    ``horizon_s`` > 0 also faded where it is at the plan's end, its centre's path between dotted."""
     from matplotlib.patches import Circle, Rectangle
     from matplotlib.transforms import Affine2D
 
@@ -41,10 +44,19 @@ def draw_obstacles(ax: Any, scenario: Any) -> None:
         r.set_transform(Affine2D().rotate_around(c[0], c[1], yaw) + ax.transData)
         ax.add_patch(r)
 
-    for c, r in scenario.circles:
+    cm, rm = getattr(scenario, "motions", ((None,) * len(scenario.circles), (None,) * len(scenario.rectangles)))
+    for (c, r), m in zip(scenario.circles, cm, strict=True):
         ax.add_patch(Circle(c, r, color="0.55", alpha=0.8, zorder=1))
-    for c, s, yaw in scenario.rectangles:
+        if m is not None and horizon_s > 0:
+            track = m.position(c, np.linspace(0.0, horizon_s, 30))
+            ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
+            ax.add_patch(Circle(track[-1], r, color="0.55", alpha=0.25, zorder=1))
+    for (c, s, yaw), m in zip(scenario.rectangles, rm, strict=True):
         rect(c, s, yaw, color="0.55", alpha=0.8, zorder=1)
+        if m is not None and horizon_s > 0:
+            track = m.position(c, np.linspace(0.0, horizon_s, 30))
+            ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
+            rect(track[-1], s, yaw, color="0.55", alpha=0.25, zorder=1)
     for c, r in scenario.step_circles:
         ax.add_patch(Circle(c, r, color="tab:blue", alpha=0.35, zorder=1))
     for c, s, yaw in scenario.step_rectangles:
@@ -117,8 +129,9 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.5), layout="constrained")
     P = np.asarray(samples.base_pos).shape[0]
     K = np.asarray(components.base_pos).shape[0]
+    horizon_s = np.asarray(best.base_pos).shape[0] * CONTROL_DT  # moving obstacles: also where they are at the end
     ax = axes[0]
-    draw_obstacles(ax, scenario)
+    draw_obstacles(ax, scenario, horizon_s)
     for i in range(P):
         draw_plan(ax, samples.base_pos[i], samples.base_rpy[i], samples.feet_pos[i], samples.contact[i],
                   feet=False, arrows=False, color="0.4", lw=1.0, alpha=0.7, label="GMM samples" if i == 0 else None)
@@ -127,7 +140,7 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     _frame(ax, f"best plan and {P} samples of the final GMM")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, frameon=False)
     ax = axes[1]
-    draw_obstacles(ax, scenario)
+    draw_obstacles(ax, scenario, horizon_s)
     cmap = plt.get_cmap("tab10")
     w = np.asarray(component_weights)
     for k in range(K):
