@@ -13,7 +13,7 @@ import pytest
 from stages import artifact
 from stages.execute import replay
 from stages.execute.run import ExecuteOutput, Replan
-from stages.execute.scene import Circle, Rect, SceneSpec
+from stages.execute.scene import OBSTACLE_HEIGHT, Circle, Rect, SceneSpec
 from stages.execute.store import read_rollout, write_rollout
 from stages.robot import constants as C
 from stages.robot.model import load_mj_model
@@ -43,7 +43,7 @@ def _qpos(T: int) -> np.ndarray:
     return q
 
 
-def write_synthetic_rollout(path, T: int = 150):
+def write_synthetic_rollout(path, T: int = 150, scene: SceneSpec = SCENE):
     """A rollout artifact of the synthetic walk with two plans (the second active from step 75)."""
     q = _qpos(T)
     base = q[:, :3]
@@ -60,7 +60,7 @@ def write_synthetic_rollout(path, T: int = 150):
                     plan_contact=(np.arange(50)[:, None] % 10 < 6) * np.ones((1, 4)))
              for s, a in ((0, 0), (60, 75))]
     metrics = {"mode": "mpc", "scenario": NAME, "goals_visited": 1, "goals_total": 2, "collisions": 0, "replans": 1}
-    out = ExecuteOutput(log=log, replans=plans, metrics=metrics, scene=SCENE, config={}, model=None)
+    out = ExecuteOutput(log=log, replans=plans, metrics=metrics, scene=scene, config={}, model=None)
     write_rollout(path, out, artifact.make_manifest("rollout", config={}), {"name": NAME})
     return path
 
@@ -215,3 +215,31 @@ def test_replay_page_in_headless_chromium(tmp_path, go2):
         b.evaluate("1")  # collect the events sent so far
         assert b.console == []
         assert b.requests and all(u.split(":")[0] in ("file", "data", "blob", "about") for u in b.requests), b.requests
+
+
+def test_replay_page_moves_a_moving_obstacle_per_frame(tmp_path, go2):
+    """A moving obstacle's centre at every frame is in the page's data, and the page puts it there."""
+    from stages.motion import Motion
+
+    moving = SceneSpec(obstacles=(Rect(1.0, 0.8, 0.4, 0.4, 0.3), Circle(0.3, -1.0, 0.2, Motion(velocity=(0.0, 0.5)))),
+                       goals=((1.5, 0.0),))
+    run = write_synthetic_rollout(tmp_path / "run.h5", scene=moving)
+    rollout = read_rollout(run)
+    data = replay.replay_data(rollout, go2)
+    xy = unpack(data["scene"]["moving"]["xy"])
+    assert data["scene"]["moving"]["index"] == [1] and xy.shape == (150, 1, 2)
+    np.testing.assert_allclose(xy[[0, 100], 0], [[0.3, -1.0], [0.3, 0.0]], atol=1e-4)  # 0.5 m/s for 2 s
+    exe = chromium()
+    if exe is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install chromium; .ci/run installs it)")
+    pytest.importorskip("websockets.sync.client", reason="the websockets package (dev extra) drives Chromium")
+    out = replay.write_replay(tmp_path / "run.html", rollout, go2)
+    with Browser(exe, 400, 300) as b:
+        b.goto(out.resolve().as_uri() + "#frame=0")
+        b.wait_for("window.gmmlocoViewer && gmmlocoViewer.ready")
+        h = OBSTACLE_HEIGHT / 2
+        np.testing.assert_allclose(b.evaluate("gmmlocoViewer.obstaclePosition(1)"), [0.3, -1.0, h], atol=1e-3)
+        b.evaluate("gmmlocoViewer.setFrame(100)")
+        np.testing.assert_allclose(b.evaluate("gmmlocoViewer.obstaclePosition(1)"), [0.3, 0.0, h], atol=1e-3)
+        np.testing.assert_allclose(b.evaluate("gmmlocoViewer.obstaclePosition(0)"), [1.0, 0.8, h], atol=1e-3)  # static
+        assert b.console == []

@@ -99,8 +99,11 @@ def plot_grid(path: str | Path, records: Sequence[Mapping[str, Any]], *, title: 
         ax.set_axis_off()
     for ax, r in zip(axes.ravel(), recs, strict=False):
         sc = parse_scenario(r["scenario"], f"seed {r['seed']}")
-        draw_obstacles(ax, sc)
         xy = np.asarray(r["base_xy"], float).reshape(-1, 2)
+        pts = np.concatenate([xy, np.asarray([sc.start_xy, *sc.goal_points], float)])
+        # moving obstacles: their paths over the run, near the walk
+        draw_obstacles(ax, sc, float(sc.mpc.get("duration_s", 0.0)) if sc.moving else 0.0,
+                       within=(pts.min(0) - 1.0, pts.max(0) + 1.0))
         ax.plot(xy[:, 0], xy[:, 1], color="tab:orange", lw=1.3, zorder=4)
         draw_goals(ax, sc, xy[0] if len(xy) else sc.start_xy)
         for key, style in (("collision_xy", dict(marker="x", color="red", s=18, lw=1.2)),

@@ -33,9 +33,11 @@ def _save(fig: Any, path: str | Path, force: bool) -> Path:
     return Path(path)
 
 
-def draw_obstacles(ax: Any, scenario: Any, horizon_s: float = 0.0) -> None:
-    """Obstacles and holes; a moving obstacle where it is at t = 0 (an open-loop plan's start), and with
-    ``horizon_s`` > 0 also faded where it is at the plan's end, its centre's path between dotted."""
+def draw_obstacles(ax: Any, scenario: Any, horizon_s: float = 0.0, within: Any = None) -> None:
+    """Obstacles and holes. A moving obstacle is drawn where it is at t = 0 (an open-loop plan's start), and
+    with ``horizon_s`` > 0 its centre's path over [0, horizon_s] dotted, faded where the path ends;
+    ``within`` ((x0, y0), (x1, y1)): only the part of the path in that box (and the t = 0 shape only if
+    it lies there), so that an obstacle coming from afar does not zoom the axes out."""
     from matplotlib.patches import Circle, Rectangle
     from matplotlib.transforms import Affine2D
 
@@ -44,19 +46,24 @@ def draw_obstacles(ax: Any, scenario: Any, horizon_s: float = 0.0) -> None:
         r.set_transform(Affine2D().rotate_around(c[0], c[1], yaw) + ax.transData)
         ax.add_patch(r)
 
+    def inside(xy):
+        return np.all((xy >= within[0]) & (xy <= within[1]), -1) if within is not None else np.ones(len(xy), bool)
+
+    def shape(c, m, draw):
+        if m is None or inside(np.asarray([c], float))[0]:
+            draw(c, alpha=0.8)
+        if m is not None and horizon_s > 0:
+            track = m.position(c, np.linspace(0.0, horizon_s, 60))
+            track = track[inside(track)]
+            if len(track):
+                ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
+                draw(track[-1], alpha=0.25)
+
     cm, rm = getattr(scenario, "motions", ((None,) * len(scenario.circles), (None,) * len(scenario.rectangles)))
     for (c, r), m in zip(scenario.circles, cm, strict=True):
-        ax.add_patch(Circle(c, r, color="0.55", alpha=0.8, zorder=1))
-        if m is not None and horizon_s > 0:
-            track = m.position(c, np.linspace(0.0, horizon_s, 30))
-            ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
-            ax.add_patch(Circle(track[-1], r, color="0.55", alpha=0.25, zorder=1))
+        shape(c, m, lambda xy, alpha, r=r: ax.add_patch(Circle(xy, r, color="0.55", alpha=alpha, zorder=1)))
     for (c, s, yaw), m in zip(scenario.rectangles, rm, strict=True):
-        rect(c, s, yaw, color="0.55", alpha=0.8, zorder=1)
-        if m is not None and horizon_s > 0:
-            track = m.position(c, np.linspace(0.0, horizon_s, 30))
-            ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
-            rect(track[-1], s, yaw, color="0.55", alpha=0.25, zorder=1)
+        shape(c, m, lambda xy, alpha, s=s, yaw=yaw: rect(xy, s, yaw, color="0.55", alpha=alpha, zorder=1))
     for c, r in scenario.step_circles:
         ax.add_patch(Circle(c, r, color="tab:blue", alpha=0.35, zorder=1))
     for c, s, yaw in scenario.step_rectangles:
