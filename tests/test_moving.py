@@ -301,3 +301,33 @@ def test_a_written_crossing_scene_round_trips(tmp_path):
     assert sc.raw == job.scenario and sc.moving and len(sc.circles) + len(sc.rectangles) >= 3
     assert S.scene_fingerprint(sc) == S.scene_fingerprint(S.parse_scenario(job.scenario))
     assert execute_stage.resolve_config(sc, mode="mpc")["execute"]["mpc"]["replan_steps"] == 25
+
+
+def test_the_video_draws_a_moving_obstacle_where_it_is_at_each_frame(tmp_path, monkeypatch):
+    """The robot stands still and the camera with it: only the moving obstacle changes the picture
+    between the first and last frame (0.6 s apart, 1.2 m); the same obstacle standing still does not."""
+    import mediapy
+
+    from stages.execute.render import render_video
+    from stages.execute.run import scene_from_scenario
+    from stages.execute.scene import build_model
+    from stages.robot import constants as C
+
+    written = {}
+
+    def write_video(path, frames, fps):  # the rendered frames, as they would be encoded
+        written["frames"] = np.asarray(frames, float)
+        Path(path).write_bytes(b"video")
+
+    monkeypatch.setattr(mediapy, "write_video", write_video)
+    qpos = np.tile(C.STANDING_QPOS, (7, 1))
+    change = {}
+    for name, motion in (("moving", {"velocity": [0.0, 2.0]}), ("static", None)):
+        spec = scene_from_scenario(scene(circle(motion, (0.6, -0.6))))
+        model, _ = build_model(spec)
+        render_video(model, qpos, tmp_path / f"{name}.mp4", every=6, width=160, height=120, scene=spec,
+                     time_s=np.arange(7) * 0.1)
+        video = written["frames"]
+        assert len(video) == 2
+        change[name] = float(np.abs(video[1] - video[0]).mean())
+    assert change["moving"] > 1.0 and change["moving"] > 20 * change["static"], change
