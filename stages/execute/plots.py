@@ -24,7 +24,7 @@ def _draw_shape(ax, shape: Circle | Rect, **kw) -> None:
 
 
 #: snapshots of a moving obstacle in the top view (besides the one at the closest approach)
-MOVING_SNAPSHOTS = 6
+MOVING_SNAPSHOTS = 5
 
 
 #: m around the base path and the goals within which a moving obstacle's path is drawn
@@ -53,9 +53,10 @@ def _draw_moving(ax, scene: SceneSpec, executed_xy: np.ndarray, t: np.ndarray) -
         k = int(np.argmin(d))
         _draw_shape(ax, at_time(ob, t[k]), facecolor="#b5533c", edgecolor="k", alpha=0.85, lw=0.8)
         ax.plot(*executed_xy[k], "x", color="k", ms=7,
-                label="base at the closest approach" if n == 0 else None)
-        ax.annotate(f"t {t[k]:.1f}s, {d[k]:.2f} m", (executed_xy[k, 0], executed_xy[k, 1]), textcoords="offset points",
-                    xytext=(6, -10), fontsize=7)
+                label="closest approach (time, base distance)" if n == 0 else None)
+        closest = at_time(ob, t[k])
+        ax.annotate(f"{t[k]:.1f}s\n{d[k]:.2f} m", (closest.x, closest.y), fontsize=6, ha="center", va="center",
+                    color="white", weight="bold")
 
 
 def _save(fig, out: str | Path, force: bool) -> Path:
