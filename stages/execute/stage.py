@@ -24,7 +24,7 @@ Execute keys::
       iterations: 70       # GMMVI iterations of the first plan (cold, thesis 70)
       replan_iterations: 5 # GMMVI iterations of every later replan (0: as iterations)
       replan_samples: 20   # samples per component of a replan (0: the plan config's samples)
-      delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed
+      delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed; below replan_steps
       delay_mode: fixed    # fixed | auto (the measured planning time) | realtime (wall-clock simulation)
       match_old_ref: true  # the match-old-reference reward (3.4.6)
       replan_on_goal: false
