@@ -24,7 +24,7 @@ Execute keys::
       iterations: 70       # GMMVI iterations of the first plan (cold, thesis 70)
       replan_iterations: 5 # GMMVI iterations of every later replan (0: as iterations)
       replan_samples: 20   # samples per component of a replan (0: the plan config's samples)
-      delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed
+      delay: 15            # simulated optimisation delay (control steps) with delay_mode fixed; below replan_steps
       delay_mode: fixed    # fixed | auto (the measured planning time) | realtime (wall-clock simulation)
       match_old_ref: true  # the match-old-reference reward (3.4.6)
       replan_on_goal: false
@@ -184,6 +184,9 @@ def check_config(cfg: dict[str, Any]) -> None:
             f"mpc.blend_steps must be an integer in [0, mpc.replan_steps], got {m['blend_steps']!r}")
     require(isinstance(m["predict_start"], bool), f"mpc.predict_start must be true or false, got {m['predict_start']!r}")
     require(m["delay"] >= 0, f"mpc.delay (--delay) must be >= 0 control steps, got {m['delay']}")
+    require(cfg["mode"] != "mpc" or m["delay_mode"] != "fixed" or m["delay"] < m["replan_steps"],
+            f"mpc.delay (--delay {m['delay']}) must be shorter than mpc.replan_steps ({m['replan_steps']}): a plan is "
+            f"applied before the next replan starts; pass --delay {m['replan_steps'] - 1} or less, or --delay auto")
     steps = int(round(m["horizon_s"] / CONTROL_DT))
     require(m["replan_steps"] < steps, f"mpc.replan_steps ({m['replan_steps']}) must be shorter than the horizon ({steps} steps)")
     require(m["delay_mode"] != "fixed" or m["delay"] + m["replan_steps"] < steps,
