@@ -205,7 +205,7 @@ def test_realtime_driver_applies_plans_when_they_are_ready(plan_s, expected_dela
 def test_mpc_planner_plans_first_with_the_thesis_budget_and_replans_with_its_own(monkeypatch):
     """MpcPlanner: the first plan with the plan config's iterations/samples, every later replan with
     mpc.replan_iterations/replan_samples, warm (a WarmStart) only with warm_start and a model that
-    encodes."""
+    encodes. Iteration counts are runtime inputs: one planner per sample count, each plan with its count."""
     from stages.execute import planning
     from stages.execute.mpc import PlanRequest
     from stages.plan.stage import default_config
@@ -216,12 +216,12 @@ def test_mpc_planner_plans_first_with_the_thesis_budget_and_replans_with_its_own
         def __init__(self, spec):
             self.spec, self.dim, self.calls = spec, 8, []
 
-        def plan(self, start, task, key, warm=None):
-            self.calls.append(warm)
+        def plan(self, start, task, key, warm=None, iterations=None):
+            self.calls.append((iterations, warm))
             return SimpleNamespace(best_z=np.zeros(8), best_rel=np.zeros((T, 22))), 0.0
 
     def fake_cached(model, spec):
-        return made.setdefault((spec.iterations, spec.samples_per_component), SpecPlanner(spec))
+        return made.setdefault(spec.samples_per_component, SpecPlanner(spec))
 
     monkeypatch.setattr(planning, "cached_planner", fake_cached)
     monkeypatch.setattr(planning, "build_task", lambda sc, cfg, T: "task")
@@ -237,15 +237,15 @@ def test_mpc_planner_plans_first_with_the_thesis_budget_and_replans_with_its_own
         p._encode = lambda rel, ctx, last: np.zeros(8, np.float32)
         _, _, w0 = p.plan(first)
         _, _, w1 = p.plan(later)
-        assert set(made) == {(70, 50), (5, 20)} and not w0 and w1 == warm_start
-        assert made[(70, 50)].calls == [None] and len(made[(5, 20)].calls) == 1
-        assert (made[(5, 20)].calls[0] is not None) == warm_start
+        assert set(made) == {50, 20} and not w0 and w1 == warm_start
+        assert made[50].calls == [(70, None)] and [n for n, _ in made[20].calls] == [5]
+        assert (made[20].calls[0][1] is not None) == warm_start
     # a model without an encoder replans cold even with warm_start
     made.clear()
     plain = SimpleNamespace(kind="spline", dt=0.02)
     p = planning.MpcPlanner(plain, SimpleNamespace(), cfg, key=np.zeros(2, np.uint32), replan_steps=50,
                             replan_iterations=5, replan_samples=20, warm_start=True)
-    assert p.plan(later)[2] is False and made[(5, 20)].calls == [None]
+    assert p.plan(later)[2] is False and made[20].calls == [(5, None)]
 
 
 def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(monkeypatch):
@@ -259,19 +259,19 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
     script = {}  # (iterations, samples) -> list of (violation steps, reward) answers in call order
     seconds = {}  # (iterations, samples) -> the seconds each call reports (0 if not given)
 
-    class ScriptedPlanner:
+    class ScriptedPlanner:  # one per sample count; answers per (iterations, samples) in call order
         def __init__(self, spec):
-            self.spec, self.dim, self.calls = spec, 8, 0
+            self.spec, self.dim, self.calls = spec, 8, {}
 
-        def plan(self, start, task, key, warm=None):
-            v, r = script[(self.spec.iterations, self.spec.samples_per_component)][self.calls]
-            self.calls += 1
+        def plan(self, start, task, key, warm=None, iterations=None):
+            k = (iterations, self.spec.samples_per_component)
+            n = self.calls[k] = self.calls.get(k, 0) + 1
+            v, r = script[k][n - 1]
             return SimpleNamespace(violations={"obstacle_violation_steps": 0, "step_obstacle_violation_steps": v},
-                                   best_reward=r, tag=(self.spec.iterations, self.calls)), \
-                seconds.get((self.spec.iterations, self.spec.samples_per_component), 0.0)
+                                   best_reward=r, tag=(iterations, n)), seconds.get(k, 0.0)
 
     monkeypatch.setattr(planning, "cached_planner", lambda model, spec: made.setdefault(
-        (spec.iterations, spec.samples_per_component), ScriptedPlanner(spec)))
+        spec.samples_per_component, ScriptedPlanner(spec)))
     monkeypatch.setattr(planning, "build_task", lambda sc, cfg, T: "task")
     model = SimpleNamespace(kind="spline", dt=0.02)
     cfg = {**default_config(), "iterations": 70, "samples": 50, "horizon_s": 2.0}
@@ -304,7 +304,7 @@ def test_a_replan_that_violates_is_planned_again_with_the_first_plans_budget(mon
                                 replan_iterations=5, replan_samples=20, fallback=True, fallback_within_s=1.0)
         assert [p.plan(r)[0].tag for r in (first, later)] == tags
         assert (p.fallbacks, p.fallbacks_skipped) == counts
-    # a cheaper fallback (fallback_iterations 20): its own planner, and in realtime its expected time is the
+    # a cheaper fallback (fallback_iterations 20: the first plan's planner at 20 iterations), and in realtime its expected time is the
     # first plan's scaled by 20/70 until one has run, then the last one's
     made.clear()
     seconds[(70, 50)], seconds[(20, 50)] = 2.8, 1.4  # first expected 2.8 s * 20 / 70 = 0.8 s: fits; then 1.4 s: not
