@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from stages.artifact import atomic_path
+from stages.robot.constants import CONTROL_DT
 
 FOOT_COLORS = ("tab:red", "tab:orange", "tab:purple", "tab:brown")  # FL FR RL RR
 FEET = ("FL", "FR", "RL", "RR")
@@ -32,7 +33,11 @@ def _save(fig: Any, path: str | Path, force: bool) -> Path:
     return Path(path)
 
 
-def draw_obstacles(ax: Any, scenario: Any) -> None:
+def draw_obstacles(ax: Any, scenario: Any, horizon_s: float = 0.0, within: Any = None) -> None:
+    """Obstacles and holes. A moving obstacle is drawn where it is at t = 0 (an open-loop plan's start), and
+    with ``horizon_s`` > 0 its centre's path over [0, horizon_s] dotted, faded where the path ends;
+    ``within`` ((x0, y0), (x1, y1)): only the part of the path in that box (and the t = 0 shape only if
+    it lies there), so that an obstacle coming from afar does not zoom the axes out."""
     from matplotlib.patches import Circle, Rectangle
     from matplotlib.transforms import Affine2D
 
@@ -41,10 +46,24 @@ def draw_obstacles(ax: Any, scenario: Any) -> None:
         r.set_transform(Affine2D().rotate_around(c[0], c[1], yaw) + ax.transData)
         ax.add_patch(r)
 
-    for c, r in scenario.circles:
-        ax.add_patch(Circle(c, r, color="0.55", alpha=0.8, zorder=1))
-    for c, s, yaw in scenario.rectangles:
-        rect(c, s, yaw, color="0.55", alpha=0.8, zorder=1)
+    def inside(xy):
+        return np.all((xy >= within[0]) & (xy <= within[1]), -1) if within is not None else np.ones(len(xy), bool)
+
+    def shape(c, m, draw):
+        if m is None or inside(np.asarray([c], float))[0]:
+            draw(c, alpha=0.8)
+        if m is not None and horizon_s > 0:
+            track = m.position(c, np.linspace(0.0, horizon_s, 60))
+            track = track[inside(track)]
+            if len(track):
+                ax.plot(track[:, 0], track[:, 1], ":", color="0.4", lw=1.0, zorder=1)
+                draw(track[-1], alpha=0.25)
+
+    cm, rm = getattr(scenario, "motions", ((None,) * len(scenario.circles), (None,) * len(scenario.rectangles)))
+    for (c, r), m in zip(scenario.circles, cm, strict=True):
+        shape(c, m, lambda xy, alpha, r=r: ax.add_patch(Circle(xy, r, color="0.55", alpha=alpha, zorder=1)))
+    for (c, s, yaw), m in zip(scenario.rectangles, rm, strict=True):
+        shape(c, m, lambda xy, alpha, s=s, yaw=yaw: rect(xy, s, yaw, color="0.55", alpha=alpha, zorder=1))
     for c, r in scenario.step_circles:
         ax.add_patch(Circle(c, r, color="tab:blue", alpha=0.35, zorder=1))
     for c, s, yaw in scenario.step_rectangles:
@@ -117,8 +136,9 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.5), layout="constrained")
     P = np.asarray(samples.base_pos).shape[0]
     K = np.asarray(components.base_pos).shape[0]
+    horizon_s = np.asarray(best.base_pos).shape[0] * CONTROL_DT  # moving obstacles: also where they are at the end
     ax = axes[0]
-    draw_obstacles(ax, scenario)
+    draw_obstacles(ax, scenario, horizon_s)
     for i in range(P):
         draw_plan(ax, samples.base_pos[i], samples.base_rpy[i], samples.feet_pos[i], samples.contact[i],
                   feet=False, arrows=False, color="0.4", lw=1.0, alpha=0.7, label="GMM samples" if i == 0 else None)
@@ -127,7 +147,7 @@ def plot_plan(path: str | Path, scenario: Any, best: Any, samples: Any, componen
     _frame(ax, f"best plan and {P} samples of the final GMM")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=5, frameon=False)
     ax = axes[1]
-    draw_obstacles(ax, scenario)
+    draw_obstacles(ax, scenario, horizon_s)
     cmap = plt.get_cmap("tab10")
     w = np.asarray(component_weights)
     for k in range(K):
