@@ -334,20 +334,19 @@ class Planner:
         """Run one optimisation of ``iterations`` GMMVI iterations (default ``spec.iterations``),
         compiling first if needed. Returns (device result, seconds from the host inputs to the result on
         the device, compilation excluded); the trace has one row per iteration run."""
-        self.compile(start, task, key, warm, iterations)
-        t0 = time.perf_counter()
-        args = self._prepare(start, task, key, warm, iterations)
-        out = jax.block_until_ready(self._compiled[self._signature(args)](*args))
-        seconds = time.perf_counter() - t0
-        return _crop_trace(out, self._iterations(iterations)), seconds
+        return self._run(start, task, key, warm, iterations, jax.block_until_ready)
 
     def plan(self, start: StartState, task: Task, key: Any, warm: WarmStart | None = None,
              iterations: int | None = None) -> tuple[PlanResult, float]:
         """Like ``__call__`` but the result is numpy arrays: (result, seconds)."""
+        return self._run(start, task, key, warm, iterations, jax.device_get)
+
+    def _run(self, start: StartState, task: Task, key: Any, warm: WarmStart | None, iterations: int | None,
+             finish: Any) -> tuple[PlanResult, float]:
         self.compile(start, task, key, warm, iterations)
         t0 = time.perf_counter()
         args = self._prepare(start, task, key, warm, iterations)
-        out = jax.device_get(self._compiled[self._signature(args)](*args))
+        out = finish(self._compiled[self._signature(args)](*args))
         seconds = time.perf_counter() - t0
         return _crop_trace(out, self._iterations(iterations)), seconds
 
