@@ -19,7 +19,7 @@ Planner service (``planner_service``; ``gmmloco eval --planner-service``, defaul
 present and on CPUs of up to 2 cores: :func:`service_default`): this process runs a
 :class:`stages.plan.service.PlannerService` that owns JAX's device and plans for every worker, gathering
 the requests of many runs (open-loop plans, MPC first plans, replans, fallbacks) into batches on a GPU
-(one at a time on the CPU backend, where a batch costs the sum of its plans); the workers (local
+(one at a time on the CPU backend, where batching did not pay: docs/eval.md); the workers (local
 processes or Ray tasks, which get its address as an argument) run the simulation and the policy with
 JAX on the CPU and wait for their plans. One compilation per planner serves every run
 (``bench/plan_batch.py`` measures what a batch costs). It is used when more than one run is asked for

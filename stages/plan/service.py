@@ -27,9 +27,10 @@ batch runs make up the next one. A batched plan equals the lone plan of the same
 tolerance (tests/test_plan_batch.py), so results do not depend on which requests a plan was batched with.
 
 ``batched=False`` (the default on the CPU backend) plans every request alone (:meth:`Planner.plan`, one
-compilation per planner, in the order they came): on the 2-core CPU, plans one at a time went through as
-fast as two side by side (XLA's CPU backend spreads one over the cores), a batch of two MPC replans took
-2.5 x one and padding would cost more; the service then shares one compiled planner among the workers.
+compilation per planner, in the order they came): on the 2-core CPU a batch of two MPC replans took
+1.7-2.5 x one (at most a fifth more plans per second), the workers' requests seldom came together, and a
+lone request padded to a batch would pay the batch's cost (docs/eval.md); the service then shares one
+compiled planner among the workers.
 
 Each worker has one outstanding request at a time (an MPC run waits for its replan; the realtime driver
 plans one at a time), so ``batch_size`` = the number of workers is the most a batch holds. The
