@@ -10,10 +10,11 @@ empty (``--cache``, default a new temporary folder): first the *warm-up* scene (
 the cache), then several scenes written here that no run has seen (other obstacle and hole counts,
 circles, rotated strips, no obstacle at all, another iteration budget). For each it reports the wall
 time of the whole command (imports, model loading, tracing, compiling or loading from the cache,
-planning), the command's own ``compile_seconds`` (tracing + compiling or cache loading of the planner)
-and ``plan_seconds``. ``--iterations`` and ``--polish`` (the open-loop polish stages' Adam steps, each;
-every case uses the same, so they share one compiled planner) keep the plans short: the point is what
-comes before them.
+planning), the command's own ``compile_seconds`` (tracing + compiling or cache loading of the planner),
+``plan_seconds``, and ``planners_compiled``: how many planner executables the run added to the cache (0:
+it loaded every planner it used; a load-independent check, where timings on a busy machine are not).
+``--iterations`` and ``--polish`` (the open-loop polish stages' Adam steps, each; every case uses the
+same, so they share one compiled planner) keep the plans short: the point is what comes before them.
 Speed is measured here, never asserted in tests. Numbers are for the machine this runs on.
 """
 
@@ -61,11 +62,20 @@ def scene_file(folder: Path, name: str, body: dict, mpc: bool) -> Path:
     return path
 
 
+def _planner_entries(cache: str) -> set[str]:
+    """The planner executables in the cache folder (JAX names an entry after its jitted function)."""
+    folder = Path(cache)
+    return {p.name for p in folder.glob("jit__impl-*")} if folder.is_dir() else set()
+
+
 def run_case(cmd: list[str], env: dict) -> dict:
+    before = _planner_entries(env["JAX_COMPILATION_CACHE_DIR"])
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=REPO)
     wall = time.perf_counter() - t0
-    row: dict = {"wall_s": round(wall, 2), "rc": proc.returncode}
+    # a planner compiled (and written to the cache) in this run, rather than loaded from it
+    compiled = len(_planner_entries(env["JAX_COMPILATION_CACHE_DIR"]) - before)
+    row: dict = {"wall_s": round(wall, 2), "rc": proc.returncode, "planners_compiled": compiled}
     try:
         out = json.loads(proc.stdout.strip().splitlines()[-1])
     except (IndexError, json.JSONDecodeError):
