@@ -659,11 +659,16 @@ def test_ctrl_c_prints_interrupted_and_exits_130(tmp_path):
     assert not out.exists()
 
 
-WATCHED = ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
-           "import gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = 0.5\n"
-           "app._watch_interrupts()\n"
-           "signal.signal(signal.SIGINT, lambda *a: None)  # as if stuck in native code: no KeyboardInterrupt\n"
-           "print('ready', flush=True)\ntime.sleep(60)\n")
+def watched_script(grace_s: float, sleep_s: float) -> str:
+    """A process under the CLI's interrupt watcher (grace ``grace_s``) that ignores SIGINT in Python, as
+    if stuck in native code, for ``sleep_s`` seconds after printing 'ready'."""
+    return ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            f"import gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = {grace_s}\napp._watch_interrupts()\n"
+            "signal.signal(signal.SIGINT, lambda *a: None)  # as if stuck in native code: no KeyboardInterrupt\n"
+            f"print('ready', flush=True)\ntime.sleep({sleep_s})\n")
+
+
+WATCHED = watched_script(0.5, 60)
 
 
 def test_ctrl_c_inside_a_long_native_call_still_exits_130():

@@ -27,6 +27,7 @@ import pytest
 
 from stages import artifact
 from stages.errors import ArtifactError, UsageError, printable
+from tests.test_hardening import watched_script
 
 ROOT = Path(__file__).resolve().parents[1]
 ART = ROOT / "artifacts"
@@ -673,10 +674,7 @@ def test_ctrl_c_exits_130_without_the_interpreter_teardown():
     assert time.monotonic() - t0 < 30  # not the 60 s of the thread
 
 
-WATCHED = ("import signal, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
-           "import gmmloco_cli.app as app\napp.INTERRUPT_GRACE_S = 120\napp._watch_interrupts()\n"
-           "signal.signal(signal.SIGINT, lambda *a: None)  # as if stuck in native code: no KeyboardInterrupt\n"
-           "print('ready', flush=True)\ntime.sleep(120)\n")
+WATCHED = watched_script(120, 120)
 
 
 def test_a_second_ctrl_c_inside_a_long_native_call_exits_at_once():
